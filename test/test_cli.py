@@ -1,0 +1,52 @@
+"""The ``train-rough`` command line: model summary, JSON and one-line errors."""
+import json
+import subprocess
+import sys
+
+import yaml
+
+from conftest import VEHICLES
+
+
+def run(*args):
+    return subprocess.run([sys.executable, '-m', 'train_rough_ros.cli', *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_model_json_has_the_interface_keys():
+    out = run('model', '--vehicle', str(VEHICLES / 'manchester_coach.yaml'), '--json')
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data['full_states'] == 50 and data['reduced_states'] == 32
+    assert len(data['inputs']) == 8 and len(data['outputs']) == 8
+    assert len(data['full_frequencies_hz']) == 25 and len(data['reduced_frequencies_hz']) == 16
+
+
+def test_model_text_lists_the_modes():
+    out = run('model')
+    assert out.returncode == 0, out.stderr
+    assert 'car body bounce' in out.stdout and 'wheelset bounce' in out.stdout
+
+
+def _bad_file(tmp_path, edit):
+    data = yaml.safe_load((VEHICLES / 'manchester_coach.yaml').read_text())
+    data['car_body']['mass_kg'] = 32000.0
+    edit(data)
+    path = tmp_path / 'bad.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_wrong_vehicle_files_exit_nonzero_with_one_line(tmp_path):
+    cases = [
+        (lambda d: d['bogie'].pop('mass_kg'), 'bogie.mass_kg: missing'),
+        (lambda d: d['car_body'].update(mass_kg=-32000.0), 'car_body.mass_kg: must be > 0'),
+        (lambda d: d['sensors'][2].update(wheelset=5), 'sensors[2].wheelset: must be 1..4'),
+    ]
+    for edit, message in cases:
+        out = run('model', '--vehicle', str(_bad_file(tmp_path, edit)))
+        assert out.returncode == 2
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0] and 'Traceback' not in out.stderr
+    out = run('model', '--vehicle', str(tmp_path / 'missing.yaml'))
+    assert out.returncode == 2 and 'file not found' in out.stderr

@@ -1,0 +1,67 @@
+"""The ``train-rough`` command: model, simulate, process, replay, demo.
+
+User mistakes (a missing file, a bad parameter, a bag that is not a bag) end in one line on
+stderr, ``train-rough: error: ...``, and exit status 2; nothing is left behind as if complete.
+"""
+import argparse
+import json
+import sys
+
+from .errors import UserError
+from .paths import default_vehicle_path
+
+
+def _cmd_model(args) -> int:
+    from .summary import format_model_summary, model_summary
+    from .vehicle import load_vehicle
+    summary = model_summary(load_vehicle(args.vehicle))
+    print(json.dumps(summary, indent=2) if args.json else format_model_summary(summary))
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from .summary import format_model_summary, model_summary
+    from .vehicle import load_vehicle
+    vehicle_path = default_vehicle_path()
+    print(f'train-rough demo: default vehicle {vehicle_path}')
+    print(format_model_summary(model_summary(load_vehicle(vehicle_path))))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the argument parser of ``train-rough`` and its subcommands."""
+    parser = argparse.ArgumentParser(
+        prog='train-rough',
+        description='Rail roughness from axle-box accelerations (Dual Kalman Filter).')
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    p = sub.add_parser('model', help='print the full and reduced vehicle model')
+    p.add_argument('--vehicle', default=str(default_vehicle_path()),
+                   help='vehicle YAML file (default: the Manchester coach)')
+    p.add_argument('--json', action='store_true', help='print a JSON object')
+    p.set_defaults(func=_cmd_model)
+
+    p = sub.add_parser('demo', help='the main job on the embedded default')
+    p.add_argument('--out', default='demo_out', help='output folder')
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``train-rough`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except UserError as exc:
+        print(f'train-rough: error: {exc}', file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # output piped into head and closed: not an error of ours
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print('train-rough: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())
