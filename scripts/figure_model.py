@@ -1,7 +1,7 @@
 """Figure: axle-box response to roughness, full vs reduced model, continuous vs discrete.
 
 Writes ``docs/model_frf.png`` and prints the numbers quoted in the README:
-    python scripts/figure_model.py [--vehicle FILE] [--out docs/model_frf.png]
+python scripts/figure_model.py [--vehicle FILE] [--out docs/model_frf.png]
 """
 import argparse
 

@@ -19,12 +19,45 @@ def _cmd_model(args) -> int:
     return 0
 
 
+def _cmd_simulate(args) -> int:
+    from .progress import Progress
+    from .sim.output import write_simulation
+    from .sim.scenario import load_scenario
+    from .sim.simulate import simulate
+    scenario = load_scenario(args.scenario)
+    print(f'simulating {scenario.name!r}: {scenario.description}', file=sys.stderr)
+    result = simulate(scenario, progress=Progress('simulate', enabled=not args.quiet))
+    _report_contact(result)
+    write_simulation(result, args.out, progress=Progress('write bag', enabled=not args.quiet))
+    info = result.summary()
+    print(f"wrote {args.out}: {info['sensors']} sensors x {info['samples_per_sensor']} samples, "
+          f"{info['duration_s']:.1f} s, {info['distance_m']:.0f} m, {info['defects']} defects, "
+          f"contact lost {100 * info['contact_loss_fraction']:.3f} % of wheel-time")
+    return 0
+
+
+def _report_contact(result) -> None:
+    fraction = result.contact_loss_fraction
+    if fraction > 0:
+        worst = int(result.contact_loss_per_wheel.argmax())
+        print(f'simulate: loss of contact on {100 * fraction:.3f} % of wheel-time (worst wheel '
+              f'{result.vehicle.wheel_names()[worst]}: '
+              f'{100 * result.contact_loss_per_wheel[worst]:.3f} %)', file=sys.stderr)
+
+
 def _cmd_demo(args) -> int:
+    from pathlib import Path
     from .summary import format_model_summary, model_summary
     from .vehicle import load_vehicle
     vehicle_path = default_vehicle_path()
     print(f'train-rough demo: default vehicle {vehicle_path}')
     print(format_model_summary(model_summary(load_vehicle(vehicle_path))))
+    bag = Path(args.out) / 'bag'
+    if (bag / 'metadata.yaml').is_file():
+        print(f'\ntrain-rough demo: reusing the simulated bag {bag}')
+    else:
+        print(f'\ntrain-rough demo: simulating the default scenario into {bag}')
+        _cmd_simulate(argparse.Namespace(scenario='default', out=str(bag), quiet=False))
     return 0
 
 
@@ -40,6 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help='vehicle YAML file (default: the Manchester coach)')
     p.add_argument('--json', action='store_true', help='print a JSON object')
     p.set_defaults(func=_cmd_model)
+
+    p = sub.add_parser('simulate', help='simulate a scenario into a bag with its truth')
+    p.add_argument('--scenario', default='default',
+                   help='scenario name in config/scenarios/ or a YAML file (default: default)')
+    p.add_argument('--out', required=True, help='bag directory to create')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

@@ -1,0 +1,24 @@
+# The scenario of the committed bag bags/default_short: the default coach and rails, 120 m
+# (6 s), one weld and one squat; truth written on a 5 mm grid to keep it small.
+name: short
+description: Manchester coach, 8 sensors, 20 m/s, 120 m rigid track at ISO 3095 -6 dB, 1 weld + 1 squat
+vehicle: manchester_coach.yaml      # a file in config/vehicles/ or a path
+length_m: 120.0                     # distance travelled by the odometry reference point
+start_chainage_m: 0.0
+speed: {kind: constant, speed_mps: 20.0}
+level_offset_db: -6.0               # rigid track: at ISO 3095 + 0 dB the wheels start to lift
+roughness_seed: 1
+run_in_m: 20.0                      # smooth rail, then a 20 m raised-cosine rise
+defects:
+  - {chainage_m: 60.0, rail: left, kind: weld, depth_m: 0.3e-3, length_m: 0.6}
+  - {chainage_m: 90.0, rail: right, kind: squat, depth_m: 1.0e-3, length_m: 0.05}
+sensors:
+  rate_hz: 1000.0
+  aa_cutoff_hz: 400.0               # causal Butterworth anti-alias filter
+  aa_order: 4
+  noise_std_mps2: 0.05
+  bias_std_mps2: 0.2
+odometry: {rate_hz: 100.0, scale_error: 0.0}
+internal_rate_hz: 20000.0           # RK4 step 50 us
+wheel_envelope: true                # wheels ride on the rail seen through their radius
+truth_dx_m: 0.005

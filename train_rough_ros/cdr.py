@@ -1,0 +1,151 @@
+"""Vectorised CDR encoding and decoding of ``sensor_msgs/Imu`` and ``nav_msgs/Odometry``.
+
+ROS 2 serialises messages as CDR (XCDR1, little endian: the 4-byte header ``00 01 00 00``),
+each primitive aligned to its size counted from the end of that header. With a fixed
+``frame_id`` every message of a topic has the same layout, so a whole topic is one numpy
+structured array: ~1 us per message instead of ~20 us through a generic serialiser. Layouts are
+checked against ``rclpy.serialization`` and ``rosbags`` in ``test/test_bag.py``.
+"""
+from typing import Dict
+
+import numpy as np
+
+CDR_HEADER = b'\x00\x01\x00\x00'
+
+
+def _align(offset: int, size: int) -> int:
+    return (offset + size - 1) // size * size
+
+
+def _string_field(offset: int, text: bytes):
+    """Length (uint32, aligned 4) + bytes + NUL; returns (length offset, data offset, end)."""
+    length_at = _align(offset, 4)
+    data_at = length_at + 4
+    return length_at, data_at, data_at + len(text) + 1
+
+
+def imu_dtype(frame_id: str) -> np.dtype:
+    """Structured dtype of one CDR-encoded ``sensor_msgs/msg/Imu`` with this ``frame_id``."""
+    frame = frame_id.encode()
+    _, data_at, end = _string_field(8, frame)
+    doubles = _align(end, 8)
+    names = ['sec', 'nanosec', 'frame_len', 'frame', 'orientation', 'orientation_covariance',
+             'angular_velocity', 'angular_velocity_covariance', 'linear_acceleration',
+             'linear_acceleration_covariance']
+    formats = ['<i4', '<u4', '<u4', f'S{len(frame) + 1}', ('<f8', 4), ('<f8', 9), ('<f8', 3),
+               ('<f8', 9), ('<f8', 3), ('<f8', 9)]
+    offsets = [0, 4, 8, data_at, doubles, doubles + 32, doubles + 104, doubles + 128,
+               doubles + 200, doubles + 224]
+    return np.dtype({'names': names, 'formats': formats, 'offsets': [o + 4 for o in offsets],
+                     'itemsize': 4 + doubles + 296})
+
+
+def odometry_dtype(frame_id: str, child_frame_id: str) -> np.dtype:
+    """Structured dtype of one CDR-encoded ``nav_msgs/msg/Odometry``."""
+    frame, child = frame_id.encode(), child_frame_id.encode()
+    _, frame_at, end = _string_field(8, frame)
+    child_len_at, child_at, end = _string_field(end, child)
+    doubles = _align(end, 8)
+    names = ['sec', 'nanosec', 'frame_len', 'frame', 'child_len', 'child', 'position',
+             'orientation', 'pose_covariance', 'linear', 'angular', 'twist_covariance']
+    formats = ['<i4', '<u4', '<u4', f'S{len(frame) + 1}', '<u4', f'S{len(child) + 1}',
+               ('<f8', 3), ('<f8', 4), ('<f8', 36), ('<f8', 3), ('<f8', 3), ('<f8', 36)]
+    offsets = [0, 4, 8, frame_at, child_len_at, child_at, doubles, doubles + 24, doubles + 56,
+               doubles + 344, doubles + 368, doubles + 392]
+    return np.dtype({'names': names, 'formats': formats, 'offsets': [o + 4 for o in offsets],
+                     'itemsize': 4 + doubles + 680})
+
+
+def _stamp(records: np.ndarray, stamp_ns: np.ndarray) -> None:
+    stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
+    records['sec'] = stamp_ns // 1_000_000_000
+    records['nanosec'] = stamp_ns % 1_000_000_000
+
+
+def encode_imu(stamp_ns: np.ndarray, accel_z_mps2: np.ndarray, frame_id: str,
+               accel_variance: float = 0.0) -> np.ndarray:
+    """Encode Imu messages; returns a (n, itemsize) uint8 array, one message per row.
+
+    Only ``linear_acceleration.z`` carries data (vertical specific force, REP 145); the
+    orientation is marked unavailable (``orientation_covariance[0] = -1``), the unknown angular
+    rate too, and ``linear_acceleration_covariance[8]`` holds the noise variance if known.
+    """
+    dtype = imu_dtype(frame_id)
+    records = np.zeros(len(stamp_ns), dtype=dtype)
+    _stamp(records, stamp_ns)
+    records['frame_len'] = len(frame_id.encode()) + 1
+    records['frame'] = frame_id.encode()
+    records['orientation'][:, 3] = 1.0
+    records['orientation_covariance'][:, 0] = -1.0
+    records['angular_velocity_covariance'][:, 0] = -1.0
+    records['linear_acceleration'][:, 2] = accel_z_mps2
+    records['linear_acceleration_covariance'][:, 8] = accel_variance
+    raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
+    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
+    return raw
+
+
+def encode_odometry(stamp_ns: np.ndarray, distance_m: np.ndarray, speed_mps: np.ndarray,
+                    frame_id: str = 'odom', child_frame_id: str = 'base_link') -> np.ndarray:
+    """Encode Odometry messages: ``pose.position.x`` distance, ``twist.linear.x`` speed."""
+    dtype = odometry_dtype(frame_id, child_frame_id)
+    records = np.zeros(len(stamp_ns), dtype=dtype)
+    _stamp(records, stamp_ns)
+    records['frame_len'] = len(frame_id.encode()) + 1
+    records['frame'] = frame_id.encode()
+    records['child_len'] = len(child_frame_id.encode()) + 1
+    records['child'] = child_frame_id.encode()
+    records['position'][:, 0] = distance_m
+    records['orientation'][:, 3] = 1.0
+    records['linear'][:, 0] = speed_mps
+    raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
+    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
+    return raw
+
+
+def _read_string(raw: bytes, offset: int):
+    length_at = _align(offset - 4, 4) + 4
+    n = int.from_bytes(raw[length_at:length_at + 4], 'little')
+    return raw[length_at + 4:length_at + 4 + n - 1].decode(), length_at + 4 + n
+
+
+def decode_imu(messages) -> Dict[str, np.ndarray]:
+    """Decode a list of CDR Imu messages (bytes) into arrays; frames may differ in length."""
+    return _decode(messages, lambda raw: imu_dtype(_read_string(raw, 12)[0]))
+
+
+def decode_odometry(messages) -> Dict[str, np.ndarray]:
+    """Decode a list of CDR Odometry messages (bytes) into arrays."""
+    def dtype_of(raw):
+        frame, end = _read_string(raw, 12)
+        child, _ = _read_string(raw, end)
+        return odometry_dtype(frame, child)
+    return _decode(messages, dtype_of)
+
+
+def _decode(messages, dtype_of) -> Dict[str, np.ndarray]:
+    if not messages:
+        raise ValueError('no messages')
+    if any(m[:4] != CDR_HEADER for m in messages):
+        raise ValueError('not little-endian CDR')
+    groups = {}
+    for index, message in enumerate(messages):
+        groups.setdefault(len(message), []).append(index)
+    out = None
+    for _, indices in groups.items():
+        dtype = dtype_of(bytes(messages[indices[0]]))
+        if dtype.itemsize != len(messages[indices[0]]):
+            raise ValueError('message length does not match its layout')
+        block = np.frombuffer(b''.join(bytes(messages[i]) for i in indices), dtype=dtype)
+        if out is None:
+            out = {name: np.empty((len(messages),) + block[name].shape[1:],
+                                  dtype=block[name].dtype if name not in ('frame', 'child')
+                                  else object)
+                   for name in dtype.names}
+        for name in dtype.names:
+            values = block[name]
+            if name in ('frame', 'child'):
+                values = np.array([v.decode() for v in values], dtype=object)
+            out[name][indices] = values
+    out['stamp_ns'] = out['sec'].astype(np.int64) * 1_000_000_000 + out['nanosec']
+    return out

@@ -1,0 +1,72 @@
+"""Write a simulated run as a bag with its truth (``BAG_DIR/truth/``, see INTERFACES.md)."""
+from pathlib import Path
+import shutil
+from typing import Callable, Optional
+
+import numpy as np
+
+from .. import cdr
+from ..bag import IMU_TYPE, ODOM_TYPE, TopicData, imu_topic, write_bag
+from ..yamlio import dump_yaml
+from .simulate import SimulationResult
+
+
+def _write_profile_csv(path: Path, x_m: np.ndarray, left_m: np.ndarray, right_m: np.ndarray):
+    table = np.column_stack([x_m, left_m, right_m])
+    np.savetxt(path, table, delimiter=',', fmt=['%.4f', '%.4e', '%.4e'],
+               header='chainage_m,left_m,right_m', comments='')
+
+
+def write_simulation(result: SimulationResult, bag_dir,
+                     progress: Optional[Callable[[float], None]] = None) -> Path:
+    """Write ``result`` to the new bag directory ``bag_dir`` (refuses to overwrite a bag)."""
+    bag_dir = Path(bag_dir)
+    if (bag_dir / 'metadata.yaml').exists():
+        from ..errors import UserError
+        raise UserError(f'{bag_dir}: a bag is already there; remove it or choose another --out')
+    scenario = result.scenario
+    t0_ns = int(round(scenario.start_time_unix_s * 1e9))
+    imu_ns = t0_ns + np.round(result.imu_time_s * 1e9).astype(np.int64)
+    topics = [TopicData(imu_topic(name), IMU_TYPE, imu_ns,
+                        cdr.encode_imu(imu_ns, result.accel_mps2[:, i], name,
+                                       result.noise_variance_mps2_sq))
+              for i, name in enumerate(result.sensor_names)]
+    odom_ns = t0_ns + np.round(result.odom_time_s * 1e9).astype(np.int64)
+    topics.append(TopicData('/odom', ODOM_TYPE, odom_ns, cdr.encode_odometry(
+        odom_ns, result.odom_distance_m, result.odom_speed_mps)))
+    tmp = bag_dir.with_name(bag_dir.name + '.partial')
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    try:
+        write_bag(tmp / bag_dir.name, topics, progress)
+        _write_truth(result, tmp / bag_dir.name / 'truth')
+        if bag_dir.exists():
+            bag_dir.rmdir()  # an empty folder the user made for it; anything else is refused
+        (tmp / bag_dir.name).rename(bag_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return bag_dir
+
+
+def _write_truth(result: SimulationResult, truth: Path) -> None:
+    truth.mkdir(parents=True)
+    rails = result.rails
+    step = max(1, int(round(result.scenario.truth_dx_m / rails.dx_m)))
+    x = rails.x_m[::step]
+    _write_profile_csv(truth / 'roughness.csv', x, rails.rail_m[0, ::step],
+                       rails.rail_m[1, ::step])
+    _write_profile_csv(truth / 'contact_roughness.csv', x, rails.contact_m[0, ::step],
+                       rails.contact_m[1, ::step])
+    with open(truth / 'defects.csv', 'w', encoding='utf-8') as stream:
+        stream.write('chainage_m,rail,kind,depth_m,length_m\n')
+        for d in rails.defects:
+            stream.write(f'{d.chainage_m:.4f},{d.rail},{d.kind},{d.depth_m:.4e},'
+                         f'{d.length_m:.4f}\n')
+    shutil.copyfile(result.vehicle.source, truth / 'vehicle.yaml')
+    scenario = result.scenario.to_dict()
+    scenario['run'] = result.summary()
+    scenario['run']['sensor_bias_mps2'] = [round(float(b), 6) for b in result.bias_mps2]
+    scenario['run']['contact_loss_per_wheel'] = [float(f) for f in
+                                                 result.contact_loss_per_wheel]
+    dump_yaml(scenario, truth / 'scenario.yaml')

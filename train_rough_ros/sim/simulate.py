@@ -1,0 +1,148 @@
+"""Run a scenario: rails -> truth model -> sensors and odometry, in chunks, with progress.
+
+Sensor chain per axle box (REP 145): specific force ``a_z + g`` at the internal rate, a causal
+Butterworth anti-alias filter (order ``aa_order``, cut-off ``aa_cutoff_hz``), decimation to
+``rate_hz``, then a constant bias, a gain error and white noise. Sample ``k`` is stamped at
+``k / rate_hz``: the filter's delay (~1 ms at 400 Hz) is in the data, as with a real sensor.
+"""
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+from scipy import signal
+
+from ..vehicle import GRAVITY_MPS2, Vehicle, load_vehicle
+from .scenario import Scenario
+from .track import RailProfiles, make_rails
+from .truth import TruthIntegrator, build_truth_system
+
+CHUNK_S = 1.0
+
+
+@dataclass
+class SimulationResult:
+    """What a run produces: sensor data, odometry and the truth.
+
+    ``imu_time_s`` (n,), ``accel_mps2`` (n, n_sensors) specific force as the sensors report
+    it; ``odom_time_s`` (m,), ``odom_distance_m`` and ``odom_speed_mps`` (m,) as odometry
+    reports them (scale error included); ``true_distance_m`` (m,) without it.
+    """
+
+    scenario: Scenario
+    vehicle: Vehicle
+    rails: RailProfiles
+    imu_time_s: np.ndarray
+    accel_mps2: np.ndarray
+    noise_variance_mps2_sq: float
+    bias_mps2: np.ndarray
+    odom_time_s: np.ndarray
+    odom_distance_m: np.ndarray
+    odom_speed_mps: np.ndarray
+    true_distance_m: np.ndarray
+    contact_force_min_n: np.ndarray
+    contact_loss_fraction: float
+    contact_loss_per_wheel: np.ndarray
+    sensor_names: List[str]
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the recorded data (s)."""
+        return float(self.imu_time_s[-1] - self.imu_time_s[0])
+
+    def summary(self) -> Dict:
+        """Key numbers of the run, for logs and ``truth/scenario.yaml``."""
+        return {
+            'samples_per_sensor': int(len(self.imu_time_s)),
+            'sensors': len(self.sensor_names),
+            'duration_s': round(self.duration_s, 3),
+            'distance_m': round(float(self.true_distance_m[-1]), 3),
+            'contact_loss_fraction': float(self.contact_loss_fraction),
+            'defects': len(self.rails.defects),
+        }
+
+
+def _anti_alias(sensors, internal_rate_hz: float):
+    return signal.butter(sensors.aa_order, sensors.cutoff_hz, fs=internal_rate_hz,
+                         output='sos')
+
+
+def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
+             progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
+    """Simulate ``scenario`` (with its vehicle file unless ``vehicle`` is given)."""
+    vehicle = vehicle or load_vehicle(scenario.vehicle_path())
+    fs = scenario.sensors.rate_hz
+    decimation = int(np.ceil(scenario.internal_rate_hz / fs))
+    internal_hz = decimation * fs
+    h = 1.0 / internal_hz
+    duration = scenario.speed.duration_for(scenario.length_m)
+    n_out = int(np.floor(duration * fs)) + 1
+    offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)        # wheel order
+    rail_of_wheel = np.tile([0, 1], 4)
+
+    # Distance on the half-step grid; trapezoidal integration of the speed profile.
+    n_half = 2 * decimation * n_out + 1
+    t_half = np.arange(n_half) * (h / 2)
+    v_half = scenario.speed.speed_at(t_half, duration)
+    d_half = np.concatenate([[0.0], np.cumsum(0.5 * (v_half[1:] + v_half[:-1]) * (h / 2))])
+
+    x0 = scenario.start_chainage_m + offsets.min() - 5.0
+    x1 = scenario.start_chainage_m + d_half[-1] + offsets.max() + 5.0
+    rails = make_rails(x0, x1, scenario.profile_dx_m, scenario.level_offset_db,
+                       scenario.defects, scenario.roughness_seed,
+                       run_in_start_m=scenario.start_chainage_m + offsets.max(),
+                       run_in_length_m=scenario.run_in_m,
+                       wheel_radius_m=vehicle.contact.wheel_radius_m,
+                       envelope=scenario.wheel_envelope,
+                       longest_m=scenario.longest_wavelength_m,
+                       shortest_m=scenario.shortest_wavelength_m,
+                       random=scenario.random_roughness)
+    slope = np.gradient(rails.contact_m, rails.dx_m, axis=1)
+
+    system = build_truth_system(vehicle, scenario.track)
+    integrator = TruthIntegrator(system, internal_hz)
+    sos = _anti_alias(scenario.sensors, internal_hz)
+    # Start the filter in its steady state at rest (reading +g), as a sensor long switched on.
+    zi = np.repeat(signal.sosfilt_zi(sos)[:, :, None], 8, axis=2) * GRAVITY_MPS2
+
+    accel = np.empty((n_out, 8))
+    force_min = np.full(8, np.inf)
+    lost = np.zeros(8)
+    chunk = int(CHUNK_S * fs)
+    for start in range(0, n_out, chunk):
+        stop = min(start + chunk, n_out)
+        i0, i1 = 2 * decimation * start, 2 * decimation * stop
+        x_w = scenario.start_chainage_m + d_half[i0:i1 + 1, None] + offsets[None, :]
+        r_half = np.empty_like(x_w)
+        rd_half = np.empty_like(x_w)
+        for w in range(8):
+            r_half[:, w] = np.interp(x_w[:, w], rails.x_m, rails.contact_m[rail_of_wheel[w]])
+            rd_half[:, w] = np.interp(x_w[:, w], rails.x_m,
+                                      slope[rail_of_wheel[w]]) * v_half[i0:i1 + 1]
+        acc, lam, _ = integrator.run(r_half, rd_half)
+        lost += (lam <= 0.0).sum(axis=0)
+        force_min = np.minimum(force_min, lam.min(axis=0))
+        specific_force, zi = signal.sosfilt(sos, acc + GRAVITY_MPS2, axis=0, zi=zi)
+        accel[start:stop] = specific_force[::decimation]
+        if progress:
+            progress(stop / n_out)
+
+    rng = np.random.default_rng(scenario.noise_seed)
+    sensors = scenario.sensors
+    boxes = [s.axle_box_index for s in vehicle.sensors]
+    bias = rng.normal(0.0, sensors.bias_std_mps2, len(boxes))
+    gain = 1.0 + rng.normal(0.0, sensors.gain_error_std, len(boxes))
+    measured = accel[:, boxes] * gain + bias + rng.normal(0.0, sensors.noise_std_mps2,
+                                                          (n_out, len(boxes)))
+
+    odo = scenario.odometry
+    t_odom = np.arange(0.0, (n_out - 1) / fs + 1e-9, 1.0 / odo.rate_hz)
+    d_odom = np.interp(t_odom, t_half, d_half)
+    v_odom = np.interp(t_odom, t_half, v_half)
+    steps = n_out * decimation
+    return SimulationResult(
+        scenario=scenario, vehicle=vehicle, rails=rails, imu_time_s=np.arange(n_out) / fs,
+        accel_mps2=measured, noise_variance_mps2_sq=sensors.noise_std_mps2 ** 2, bias_mps2=bias,
+        odom_time_s=t_odom, odom_distance_m=d_odom * (1 + odo.scale_error),
+        odom_speed_mps=v_odom * (1 + odo.scale_error), true_distance_m=d_odom,
+        contact_force_min_n=force_min, contact_loss_fraction=float(lost.sum() / (8 * steps)),
+        contact_loss_per_wheel=lost / steps, sensor_names=[s.name for s in vehicle.sensors])

@@ -1,0 +1,194 @@
+"""The truth model: the full vehicle on nonlinear Hertz contacts, integrated finely.
+
+Richer than the filter's model on purpose: the contact force is
+``lambda = C_H delta^1.5 + c_H delta'`` while in contact and ``0`` when ``delta <= 0`` (loss of
+contact, no tension), with ``delta = r_contact(x) + z_rail - G u``; gravity acts on every body
+and the run starts from the nonlinear static equilibrium. Optionally each wheel runs on a
+flexible track (rail mass on a pad, sleeper on ballast, after Zhai's vertical model), which
+damps the wheelset-on-contact mode. The linear suspension matrices come from
+:mod:`train_rough_ros.model` (the same vehicle), never from the filter.
+
+Integration: classical Runge-Kutta 4 at ``internal_rate_hz`` (default 20 kHz). Its stability
+limit is ``w h < 2.8``; the stiffest mode here (axle box on its bearing, ~550 Hz) has
+``w h = 0.17`` at 20 kHz, where RK4's amplitude and phase errors are below 1e-4 per cycle.
+"""
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .. import model as mdl
+from ..vehicle import GRAVITY_MPS2, Vehicle
+
+try:  # numba turns the 1e6-step loop from minutes into seconds; the maths is the same without
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    def njit(*args, **kwargs):
+        """Stand-in for numba.njit: run the function as plain Python."""
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+@dataclass(frozen=True)
+class FlexibleTrack:
+    """Discretely supported track under each wheel, lumped (Zhai 2009, Table 1 style values)."""
+
+    rail_mass_kg: float = 60.0          # effective rail mass under one wheel
+    pad_stiffness_n_per_m: float = 6.5e7
+    pad_damping_ns_per_m: float = 7.5e4
+    sleeper_mass_kg: float = 125.0      # half sleeper
+    ballast_stiffness_n_per_m: float = 1.8e8
+    ballast_damping_ns_per_m: float = 6.0e4
+
+
+@dataclass(frozen=True)
+class TruthSystem:
+    """``M u'' + C u' + K u = f_g + G^T lambda(r - G u)`` over vehicle (+ track) DOFs.
+
+    ``m_kg`` (n,) diagonal masses; ``K``, ``C`` (n, n) without the contacts; ``G`` (8, n) so
+    that ``G u`` is the wheel minus rail height at each contact; ``box_dofs`` (8,) the axle
+    boxes in wheel order.
+    """
+
+    m_kg: np.ndarray
+    K: np.ndarray
+    C: np.ndarray
+    f_gravity_n: np.ndarray
+    G: np.ndarray
+    hertz_constant: float
+    contact_damping: float
+    box_dofs: np.ndarray
+    n_vehicle_dofs: int
+
+
+def build_truth_system(vehicle: Vehicle, track: Optional[FlexibleTrack] = None) -> TruthSystem:
+    """Assemble the truth system of ``vehicle`` on rigid (``track=None``) or flexible track."""
+    K, C = mdl.suspension_matrices(vehicle)
+    m = np.diag(mdl.mass_matrix(vehicle)).copy()
+    f_g = mdl.gravity_force_n(vehicle)
+    G = mdl.contact_geometry(vehicle)
+    n_v = len(m)
+    if track is not None:
+        n_w = G.shape[0]
+        n = n_v + 2 * n_w
+        K2, C2 = np.zeros((n, n)), np.zeros((n, n))
+        K2[:n_v, :n_v], C2[:n_v, :n_v] = K, C
+        G2 = np.zeros((n_w, n))
+        G2[:, :n_v] = G
+        m = np.concatenate([m, np.full(n_w, track.rail_mass_kg),
+                            np.full(n_w, track.sleeper_mass_kg)])
+        for j in range(n_w):
+            rail, sleeper = n_v + j, n_v + n_w + j
+            G2[j, rail] = -1.0                   # a rail pushed down opens the contact
+            for (a, b), k, c in (((rail, sleeper), track.pad_stiffness_n_per_m,
+                                  track.pad_damping_ns_per_m),
+                                 ((sleeper, None), track.ballast_stiffness_n_per_m,
+                                  track.ballast_damping_ns_per_m)):
+                g = np.zeros(n)
+                g[a] = 1.0
+                if b is not None:
+                    g[b] = -1.0
+                K2 += k * np.outer(g, g)
+                C2 += c * np.outer(g, g)
+        f_g = np.concatenate([f_g, -GRAVITY_MPS2 * m[n_v:]])
+        K, C, G = K2, C2, G2
+    boxes = np.array([mdl.axle_box_dof(j, s) for j in range(1, 5) for s in ('left', 'right')])
+    return TruthSystem(m_kg=m, K=K, C=C, f_gravity_n=f_g, G=G,
+                       hertz_constant=vehicle.contact.hertz_constant_n_per_m1p5,
+                       contact_damping=vehicle.contact.damping_ns_per_m, box_dofs=boxes,
+                       n_vehicle_dofs=n_v)
+
+
+def static_equilibrium(system: TruthSystem, tol: float = 1e-13) -> np.ndarray:
+    """Nonlinear static equilibrium on a smooth rail: Newton on ``K u = f_g + G^T lambda``."""
+    c_h = system.hertz_constant
+    stiff = system.K + system.G.T @ system.G * 1e9
+    u = np.linalg.solve(stiff, system.f_gravity_n)
+    for _ in range(100):
+        delta = np.maximum(-system.G @ u, 1e-12)
+        lam = c_h * delta ** 1.5
+        residual = system.K @ u - system.f_gravity_n - system.G.T @ lam
+        jac = system.K + system.G.T @ ((1.5 * c_h * np.sqrt(delta))[:, None] * system.G)
+        step = np.linalg.solve(jac, residual)
+        u = u - step
+        if np.abs(step).max() < tol:
+            break
+    return u
+
+
+@njit(cache=True)
+def _accel(m_inv, K, C, f_g, G, c_h, c_d, u, v, r, rd, lam):
+    delta = r - G @ u
+    delta_rate = rd - G @ v
+    for j in range(len(delta)):
+        if delta[j] > 0.0:
+            force = c_h * delta[j] ** 1.5 + c_d * delta_rate[j]
+            lam[j] = force if force > 0.0 else 0.0
+        else:
+            lam[j] = 0.0
+    return m_inv * (f_g - K @ u - C @ v + G.T @ lam)
+
+
+@njit(cache=True)
+def _integrate(m_inv, K, C, f_g, G, c_h, c_d, r, rd, h, u, v, box_dofs, acc_out, lam_out):
+    """RK4 over ``len(acc_out)`` steps; ``r``, ``rd`` hold the input at every half step.
+
+    Writes the axle-box accelerations and contact forces at the start of each step and returns
+    the number of (step, wheel) pairs out of contact.
+    """
+    lam = np.zeros(G.shape[0])
+    lost = 0
+    for k in range(acc_out.shape[0]):
+        r0, r1, r2 = r[2 * k], r[2 * k + 1], r[2 * k + 2]
+        d0, d1, d2 = rd[2 * k], rd[2 * k + 1], rd[2 * k + 2]
+        a1 = _accel(m_inv, K, C, f_g, G, c_h, c_d, u, v, r0, d0, lam)
+        for i in range(len(box_dofs)):
+            acc_out[k, i] = a1[box_dofs[i]]
+        for j in range(len(lam)):
+            lam_out[k, j] = lam[j]
+            if lam[j] <= 0.0:
+                lost += 1
+        u2 = u + 0.5 * h * v
+        v2 = v + 0.5 * h * a1
+        a2 = _accel(m_inv, K, C, f_g, G, c_h, c_d, u2, v2, r1, d1, lam)
+        u3 = u + 0.5 * h * v2
+        v3 = v + 0.5 * h * a2
+        a3 = _accel(m_inv, K, C, f_g, G, c_h, c_d, u3, v3, r1, d1, lam)
+        u4 = u + h * v3
+        v4 = v + h * a3
+        a4 = _accel(m_inv, K, C, f_g, G, c_h, c_d, u4, v4, r2, d2, lam)
+        u += h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        v += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return lost
+
+
+class TruthIntegrator:
+    """Steps the truth system through chunks of input, keeping its state between them."""
+
+    def __init__(self, system: TruthSystem, internal_rate_hz: float):
+        self.system = system
+        self.h_s = 1.0 / internal_rate_hz
+        self.u = static_equilibrium(system)
+        self.v = np.zeros_like(self.u)
+        self._m_inv = 1.0 / system.m_kg
+        self._K = np.ascontiguousarray(system.K)
+        self._C = np.ascontiguousarray(system.C)
+        self._G = np.ascontiguousarray(system.G)
+
+    def run(self, r_half_m: np.ndarray, rdot_half_mps: np.ndarray):
+        """Advance ``(len(r_half_m) - 1) // 2`` steps; input at every half step, (2N+1, 8).
+
+        Returns the axle-box accelerations (N, 8) in m/s^2 and contact forces (N, 8) in N at
+        the start of each step, and the count of wheel-steps out of contact.
+        """
+        n_steps = (len(r_half_m) - 1) // 2
+        acc = np.empty((n_steps, len(self.system.box_dofs)))
+        lam = np.empty((n_steps, self._G.shape[0]))
+        lost = _integrate(self._m_inv, self._K, self._C, self.system.f_gravity_n, self._G,
+                          self.system.hertz_constant, self.system.contact_damping,
+                          np.ascontiguousarray(r_half_m), np.ascontiguousarray(rdot_half_mps),
+                          self.h_s, self.u, self.v, self.system.box_dofs, acc, lam)
+        if not (np.all(np.isfinite(self.u)) and np.all(np.isfinite(self.v))):
+            raise FloatingPointError('truth integration diverged')
+        return acc, lam, int(lost)

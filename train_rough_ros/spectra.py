@@ -1,0 +1,97 @@
+"""Roughness spectra: 1/3-octave wavelength bands, levels in dB re 1 um, the ISO 3095 limit.
+
+A roughness level in one band is ``L_r = 10 lg(r_rms^2 / r_0^2)``, ``r_0 = 1 um`` (EN 15610),
+with ``r_rms^2`` the profile's variance in that band, computed here by Parseval from the FFT
+of the (detrended, Hann-tapered and power-corrected) profile.
+"""
+import numpy as np
+
+R0_M = 1e-6
+
+# ISO 3095:2013 limit curve: centre wavelength (m) -> level (dB re 1 um per 1/3 octave).
+ISO3095_WAVELENGTH_M = np.array([0.40, 0.315, 0.25, 0.20, 0.16, 0.125, 0.10, 0.08, 0.063,
+                                 0.05, 0.04, 0.0315, 0.025, 0.02])
+ISO3095_LEVEL_DB = np.array([17.1, 15.0, 13.0, 11.0, 9.0, 7.0, 4.9, 2.9, 0.9, -1.1, -3.2,
+                             -5.0, -5.6, -6.2])
+
+_THIRD = 2.0 ** (1.0 / 3.0)
+
+
+def third_octave_centres_m(longest_m: float, shortest_m: float) -> np.ndarray:
+    """Nominal 1/3-octave centre wavelengths (the ISO series ..., 1, 0.8, 0.63, ...) in range.
+
+    Exact centres are ``10^(-n/10)`` m; only the printed labels are rounded.
+    """
+    n_lo = int(np.floor(-10 * np.log10(longest_m) + 1e-9))
+    n_hi = int(np.ceil(-10 * np.log10(shortest_m) - 1e-9))
+    centres = 10.0 ** (-np.arange(n_lo, n_hi + 1) / 10.0)
+    # Nominal labels differ from exact centres by up to 2.6 % (4 cm is 0.0398 m).
+    return centres[(centres <= longest_m * 1.03) & (centres >= shortest_m / 1.03)]
+
+
+def band_edges_m(centre_m):
+    """Long and short edge wavelengths of the 1/3-octave band(s) around ``centre_m``."""
+    centre_m = np.asarray(centre_m, dtype=float)
+    return centre_m * 2 ** (1 / 6), centre_m * 2 ** (-1 / 6)
+
+
+def iso3095_level_db(wavelength_m, extend_to_m: float = 3.0) -> np.ndarray:
+    """ISO 3095 limit level (dB re 1 um per 1/3 octave), interpolated in log wavelength.
+
+    Beyond 40 cm (up to ``extend_to_m``) the curve goes on along the trend of its four longest
+    bands; below 2 cm along the trend of its four shortest. Outside, NaN.
+    """
+    lam = np.asarray(wavelength_m, dtype=float)
+    x = np.log10(ISO3095_WAVELENGTH_M[::-1])
+    y = ISO3095_LEVEL_DB[::-1]
+    out = np.interp(np.log10(lam), x, y)
+    long_slope = np.polyfit(x[-4:], y[-4:], 1)[0]
+    short_slope = np.polyfit(x[:4], y[:4], 1)[0]
+    longer = lam > ISO3095_WAVELENGTH_M[0]
+    shorter = lam < ISO3095_WAVELENGTH_M[-1]
+    out = np.where(longer, y[-1] + long_slope * (np.log10(lam) - x[-1]), out)
+    out = np.where(shorter, y[0] + short_slope * (np.log10(lam) - x[0]), out)
+    return np.where(lam > extend_to_m * 1.0001, np.nan, out)
+
+
+def third_octave_levels_db(profile_m: np.ndarray, dx_m: float, centres_m: np.ndarray,
+                           taper: bool = True) -> np.ndarray:
+    """Roughness level per 1/3-octave band (dB re 1 um) of a uniformly sampled profile.
+
+    ``profile_m`` (n,) on a grid of spacing ``dx_m``; NaNs are not allowed (bridge them first).
+    The profile is detrended (linear) and, with ``taper``, Hann-windowed with the window's
+    power loss corrected, so that a band's variance is ``sum |X_k|^2`` over the bins inside.
+    """
+    r = np.asarray(profile_m, dtype=float)
+    if r.ndim != 1 or len(r) < 16:
+        raise ValueError('profile must be 1-D with at least 16 samples')
+    if not np.all(np.isfinite(r)):
+        raise ValueError('profile contains NaN or inf')
+    n = len(r)
+    x = np.arange(n)
+    r = r - np.polyval(np.polyfit(x, r, 1), x)
+    if taper:
+        window = np.hanning(n)
+        r = r * window / np.sqrt(np.mean(window ** 2))
+    spectrum = np.fft.rfft(r)
+    power = np.abs(spectrum) ** 2 / n ** 2
+    power[1:] *= 2.0
+    if n % 2 == 0:
+        power[-1] /= 2.0
+    wavenumber = np.fft.rfftfreq(n, d=dx_m)                    # cycles per metre
+    long_edge, short_edge = band_edges_m(centres_m)
+    levels = np.empty(len(centres_m))
+    for i, (lo_k, hi_k) in enumerate(zip(1.0 / long_edge, 1.0 / short_edge)):
+        inside = (wavenumber >= lo_k) & (wavenumber < hi_k)
+        variance = power[inside].sum()
+        levels[i] = 10 * np.log10(variance / R0_M ** 2) if variance > 0 else -np.inf
+    return levels
+
+
+def format_wavelength(wavelength_m: float) -> str:
+    """Label a band's centre wavelength as ISO 3095 prints it (``31.5 cm``, ``1 m``)."""
+    cm = wavelength_m * 100
+    nominal = [1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8, 10, 12.5, 16, 20, 25, 31.5, 40, 50, 63,
+               80, 100, 125, 160, 200, 250, 315]
+    best = min(nominal, key=lambda v: abs(np.log(v / cm)))
+    return f'{best / 100:g} m' if best >= 100 else f'{best:g} cm'
