@@ -18,27 +18,44 @@ def test_tustin_matches_scipy(which, request):
         assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(b).max())
 
 
-@pytest.mark.parametrize('which', ['full', 'reduced'])
-def test_prewarped_frequency_response_within_1_percent_below_tenth_of_fs(which, request):
-    model = request.getfixturevalue(which)
-    f_hz = np.geomspace(1.0, 0.1 * FS_HZ, 200)
+def _worst_relative_error(model, method, f_hz):
+    """Largest |H_d / H_c - 1| over the paths of each sensor to both wheels of its wheelset."""
     H_c = frequency_response(mdl.state_space(model), f_hz)
-    H_d = frequency_response(discrete_model(model, FS_HZ), f_hz)
+    H_d = frequency_response(discrete_model(model, FS_HZ, method), f_hz)
+    worst = 0.0
     for sensor in range(H_c.shape[1]):
         wheelset = int(model.sensor_names[sensor].split('_')[1])
         for wheel in (2 * wheelset - 2, 2 * wheelset - 1):
-            rel = np.abs(H_d[:, sensor, wheel] - H_c[:, sensor, wheel]) / np.abs(
-                H_c[:, sensor, wheel])
-            assert rel.max() < 0.01
+            worst = max(worst, np.abs(H_d[:, sensor, wheel] / H_c[:, sensor, wheel] - 1).max())
+    return worst
 
 
-def test_plain_tustin_is_warped_where_prewarping_is_not(reduced):
-    """The reason for the default: at 100 Hz Tustin is > 5 % off, prewarped < 1 %."""
-    H_c = frequency_response(mdl.state_space(reduced), [100.0])[0, 0, 0]
-    plain = frequency_response(discrete_model(reduced, FS_HZ, 'tustin'), [100.0])[0, 0, 0]
-    warped = frequency_response(discrete_model(reduced, FS_HZ), [100.0])[0, 0, 0]
-    assert abs(plain / H_c - 1) > 0.05
-    assert abs(warped / H_c - 1) < 0.01
+@pytest.mark.parametrize('which', ['full', 'reduced'])
+def test_discrete_frequency_response_close_to_continuous(which, request):
+    """Measured: prewarped 0.6 % below 0.05 fs and 2.5 % below 0.1 fs; plain Tustin 2 %, 16 %.
+
+    Tustin itself cannot reach 1 % at 0.1 fs for an acceleration output: its frequency warping
+    alone makes |H| ~ w^2 7 % high there. Prewarping trades 1.5 % of it at 0.1 fs for the band
+    up to 0.32 fs (next test).
+    """
+    model = request.getfixturevalue(which)
+    low = np.geomspace(1.0, 0.05 * FS_HZ, 100)
+    tenth = np.geomspace(1.0, 0.1 * FS_HZ, 200)
+    assert _worst_relative_error(model, 'tustin_prewarped', low) < 0.01
+    assert _worst_relative_error(model, 'tustin_prewarped', tenth) < 0.03
+    assert _worst_relative_error(model, 'tustin', low) < 0.025
+    assert _worst_relative_error(model, 'tustin', tenth) > 0.10
+
+
+def test_prewarping_keeps_the_band_to_a_third_of_fs(reduced):
+    """20-320 Hz, each axle box to its own wheel: prewarped within 2.5 dB, Tustin off by > 6."""
+    f_hz = np.linspace(20.0, 0.32 * FS_HZ, 200)
+    H_c = frequency_response(mdl.state_space(reduced), f_hz)
+    for method, low, high in (('tustin_prewarped', 0.0, 2.5), ('tustin', 6.0, np.inf)):
+        H_d = frequency_response(discrete_model(reduced, FS_HZ, method), f_hz)
+        error_db = max(np.abs(20 * np.log10(np.abs(H_d[:, i, i] / H_c[:, i, i]))).max()
+                       for i in range(8))
+        assert low < error_db < high, (method, error_db)
 
 
 @pytest.mark.parametrize('method', ['tustin', 'tustin_prewarped'])

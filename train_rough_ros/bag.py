@@ -162,24 +162,114 @@ def _mcap_files(bag_dir: Path) -> List[Path]:
     return files
 
 
+def _decompress(data: bytes, compression: str, size: int) -> bytes:
+    if compression == '':
+        return data
+    if compression == 'zstd':
+        import zstandard
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise ValueError(f'unknown chunk compression {compression!r}')
+
+
+def _read_mcap_indexed(stream) -> Optional[Dict[str, List[np.ndarray]]]:
+    """Message payloads per topic straight from the chunk and message indexes.
+
+    For a finished MCAP file (summary and message indexes written, as rosbag2 and this
+    package write them) every message's position in its decompressed chunk is in the index,
+    so whole chunks are sliced with numpy: ~20x faster than iterating records. Returns
+    ``{topic: [cdr.MessageRefs]}`` in log-time order per chunk, or None when the file has no
+    usable index (the caller falls back to the generic reader).
+    """
+    from mcap.reader import make_reader
+    summary = make_reader(stream).get_summary()
+    if summary is None or not summary.chunk_indexes:
+        return None
+    topics = {cid: ch.topic for cid, ch in summary.channels.items()}
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)
+    records, indexes = [], []
+    for chunk in chunks:                     # file reads in order; the work goes to threads
+        stream.seek(chunk.chunk_start_offset)
+        records.append(stream.read(chunk.chunk_length))
+        if not chunk.message_index_offsets or len(records[-1]) != chunk.chunk_length:
+            return None
+        stream.seek(min(chunk.message_index_offsets.values()))
+        indexes.append(stream.read(chunk.message_index_length))
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(max_workers=2) as pool:   # zstd and numpy release the GIL
+        results = list(pool.map(_slice_chunk, chunks, records, indexes))
+    if any(r is None for r in results):
+        return None
+    out: Dict[str, List[np.ndarray]] = {}
+    for result in results:
+        for channel_id, blocks in result.items():
+            out.setdefault(topics[channel_id], []).extend(blocks)
+    return out
+
+
+def _slice_chunk(chunk, record: bytes, index: bytes):
+    """Decompress one chunk and cut its messages out, per channel, via its message index."""
+    pos = 9 + 8 + 8 + 8 + 4
+    n_comp = int.from_bytes(record[pos:pos + 4], 'little')
+    compression = record[pos + 4:pos + 4 + n_comp].decode()
+    pos += 4 + n_comp
+    n_records = int.from_bytes(record[pos:pos + 8], 'little')
+    payload = _decompress(record[pos + 8:pos + 8 + n_records], compression,
+                          chunk.uncompressed_size)
+    buf = np.frombuffer(payload, dtype=np.uint8)
+    base = min(chunk.message_index_offsets.values())
+    out: Dict[int, List[np.ndarray]] = {}
+    for channel_id, index_offset in chunk.message_index_offsets.items():
+        at = index_offset - base
+        if index[at] != 0x07:
+            return None
+        n_bytes = int.from_bytes(index[at + 11:at + 15], 'little')
+        entries = np.frombuffer(index[at + 15:at + 15 + n_bytes], dtype='<u8').reshape(-1, 2)
+        if not len(entries):
+            continue
+        entries = entries[np.argsort(entries[:, 0], kind='stable')]
+        offsets = entries[:, 1].astype(np.int64)
+        lengths = cdr.gather(buf, offsets + 1, 8).view('<u8')[:, 0]
+        data_lengths = lengths.astype(np.int64) - 22      # channel, sequence, two stamps
+        for size in np.unique(data_lengths):
+            size = int(size)
+            out.setdefault(channel_id, []).append(
+                cdr.MessageRefs(buf, offsets[data_lengths == size] + 31, size))
+    return out
+
+
 def read_bag(bag_dir, imu_topics: Optional[Sequence[str]] = None,
              odom_topic: str = '/odom') -> BagContents:
     """Read the Imu topics (default: every ``sensor_msgs/msg/Imu`` topic) and the odometry."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     bag_dir = Path(bag_dir)
-    raw: Dict[str, List[bytes]] = {}
+    raw: Dict[str, List] = {}
     types: Dict[str, str] = {}
     for path in _mcap_files(bag_dir):
         try:
             with open(path, 'rb') as stream:
                 reader = make_reader(stream)
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
+                summary = reader.get_summary()
+                if summary is not None:
+                    for channel in summary.channels.values():
+                        schema = summary.schemas.get(channel.schema_id)
+                        types[channel.topic] = schema.name if schema else ''
+                stream.seek(0)
+                blocks = _read_mcap_indexed(stream)
+                if blocks is not None:
+                    for topic, parts in blocks.items():
+                        raw.setdefault(topic, []).extend(parts)
+                    continue
+                stream.seek(0)
+                for schema, channel, message in make_reader(stream).iter_messages(
+                        log_time_order=False):
                     types[channel.topic] = schema.name if schema else ''
-                    if channel.message_encoding != 'cdr':
-                        continue
-                    raw.setdefault(channel.topic, []).append(message.data)
-        except (McapError, EOFError, ValueError) as exc:
+                    if channel.message_encoding == 'cdr':
+                        raw.setdefault(channel.topic, []).append(message.data)
+        except (McapError, EOFError, ValueError, OSError) as exc:
             raise UserError(f'{path}: not a readable MCAP file ({exc})') from None
     wanted = list(imu_topics) if imu_topics is not None else [
         t for t, kind in types.items() if kind == IMU_TYPE]
@@ -189,6 +279,8 @@ def read_bag(bag_dir, imu_topics: Optional[Sequence[str]] = None,
             raise UserError(f'{bag_dir}: topic {topic} not in the bag')
         if types[topic] != IMU_TYPE:
             raise UserError(f'{bag_dir}: topic {topic} is {types[topic]}, expected {IMU_TYPE}')
+        if topic not in raw:
+            raise UserError(f'{bag_dir}: topic {topic} has no messages')
         data = _decode(cdr.decode_imu, raw[topic], bag_dir, topic)
         order = np.argsort(data['stamp_ns'], kind='stable')
         variance = float(data['linear_acceleration_covariance'][0, 8])
@@ -197,7 +289,7 @@ def read_bag(bag_dir, imu_topics: Optional[Sequence[str]] = None,
                                frame_id=str(data['frame'][0]),
                                variance_mps2_sq=variance if variance > 0 else None)
     odom = None
-    if odom_topic in types:
+    if odom_topic in types and odom_topic in raw:
         if types[odom_topic] != ODOM_TYPE:
             raise UserError(f'{bag_dir}: topic {odom_topic} is {types[odom_topic]}, '
                             f'expected {ODOM_TYPE}')

@@ -109,43 +109,84 @@ def _read_string(raw: bytes, offset: int):
     return raw[length_at + 4:length_at + 4 + n - 1].decode(), length_at + 4 + n
 
 
-def decode_imu(messages) -> Dict[str, np.ndarray]:
-    """Decode a list of CDR Imu messages (bytes) into arrays; frames may differ in length."""
-    return _decode(messages, lambda raw: imu_dtype(_read_string(raw, 12)[0]))
+IMU_FIELDS = ('sec', 'nanosec', 'frame', 'linear_acceleration', 'linear_acceleration_covariance')
+ODOM_FIELDS = ('sec', 'nanosec', 'frame', 'child', 'position', 'linear')
 
 
-def decode_odometry(messages) -> Dict[str, np.ndarray]:
-    """Decode a list of CDR Odometry messages (bytes) into arrays."""
+def decode_imu(messages, fields=IMU_FIELDS) -> Dict[str, np.ndarray]:
+    """Decode CDR Imu messages (bytes, or uint8 blocks) into arrays of ``fields``."""
+    return _decode(messages, lambda raw: imu_dtype(_read_string(raw, 12)[0]), fields)
+
+
+def decode_odometry(messages, fields=ODOM_FIELDS) -> Dict[str, np.ndarray]:
+    """Decode CDR Odometry messages into arrays of ``fields``."""
     def dtype_of(raw):
         frame, end = _read_string(raw, 12)
         child, _ = _read_string(raw, end)
         return odometry_dtype(frame, child)
-    return _decode(messages, dtype_of)
+    return _decode(messages, dtype_of, fields)
 
 
-def _decode(messages, dtype_of) -> Dict[str, np.ndarray]:
-    if not messages:
+def gather(buf: np.ndarray, starts: np.ndarray, size: int) -> np.ndarray:
+    """Bytes ``buf[s:s + size]`` for every ``s`` in ``starts``, as a (n, size) uint8 array."""
+    return buf[starts[:, None] + np.arange(size)]
+
+
+class MessageRefs:
+    """Equal-size messages inside one decompressed chunk: the buffer and their start offsets."""
+
+    def __init__(self, buf: np.ndarray, starts: np.ndarray, size: int):
+        self.buf, self.starts, self.size = buf, starts, size
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def first(self) -> bytes:
+        """Return the first message's bytes."""
+        return bytes(self.buf[self.starts[0]:self.starts[0] + self.size])
+
+    def field(self, offset: int, dtype: np.dtype) -> np.ndarray:
+        """One field of every message, gathered without copying the rest."""
+        raw = gather(self.buf, self.starts + offset, dtype.itemsize)
+        return raw.view(dtype.base).reshape((len(self.starts),) + dtype.shape)
+
+    def blocks(self) -> np.ndarray:
+        """All messages as a (n, size) uint8 array."""
+        return gather(self.buf, self.starts, self.size)
+
+
+def _decode(messages, dtype_of, fields) -> Dict[str, np.ndarray]:
+    """Decode messages: bytes, or :class:`MessageRefs` of equal-size messages in a chunk.
+
+    Only ``fields`` are extracted. A string field (frame ids) comes back as the list of its
+    distinct values, in order of appearance.
+    """
+    if not len(messages):
         raise ValueError('no messages')
-    if any(m[:4] != CDR_HEADER for m in messages):
-        raise ValueError('not little-endian CDR')
-    groups = {}
-    for index, message in enumerate(messages):
-        groups.setdefault(len(message), []).append(index)
-    out = None
-    for _, indices in groups.items():
-        dtype = dtype_of(bytes(messages[indices[0]]))
-        if dtype.itemsize != len(messages[indices[0]]):
+    if isinstance(messages[0], MessageRefs):
+        refs = [m for m in messages if len(m)]
+    else:
+        by_length: Dict[int, list] = {}
+        for message in messages:
+            by_length.setdefault(len(message), []).append(bytes(message))
+        refs = [MessageRefs(np.frombuffer(b''.join(group), dtype=np.uint8),
+                            np.arange(len(group)) * length, length)
+                for length, group in by_length.items()]
+    parts: Dict[str, list] = {name: [] for name in fields}
+    for ref in refs:
+        head = ref.first()
+        if head[:4] != CDR_HEADER:
+            raise ValueError('not little-endian CDR')
+        dtype = dtype_of(head)
+        if dtype.itemsize != ref.size:
             raise ValueError('message length does not match its layout')
-        block = np.frombuffer(b''.join(bytes(messages[i]) for i in indices), dtype=dtype)
-        if out is None:
-            out = {name: np.empty((len(messages),) + block[name].shape[1:],
-                                  dtype=block[name].dtype if name not in ('frame', 'child')
-                                  else object)
-                   for name in dtype.names}
-        for name in dtype.names:
-            values = block[name]
-            if name in ('frame', 'child'):
-                values = np.array([v.decode() for v in values], dtype=object)
-            out[name][indices] = values
+        for name in fields:
+            field_type, offset = dtype.fields[name][:2]
+            if field_type.kind == 'S':
+                parts[name].extend(v.decode() for v in np.unique(ref.field(offset, field_type)))
+            else:
+                parts[name].append(ref.field(offset, field_type))
+    out = {name: (list(dict.fromkeys(values)) if values and isinstance(values[0], str)
+                  else np.concatenate(values)) for name, values in parts.items()}
     out['stamp_ns'] = out['sec'].astype(np.int64) * 1_000_000_000 + out['nanosec']
     return out

@@ -36,6 +36,46 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _load_params(path):
+    from .params import EstimatorParams, load_params
+    from .paths import config_path
+    if path:
+        return load_params(path)
+    default = config_path('estimator.yaml')
+    return load_params(default) if default.is_file() else EstimatorParams()
+
+
+def _cmd_process(args) -> int:
+    from .process import process_bag
+    from .progress import Progress
+    from .vehicle import load_vehicle
+    vehicle = load_vehicle(args.vehicle)
+    params = _load_params(args.params)
+    summary = process_bag(args.bag, vehicle, args.out, params,
+                          progress=Progress('process', enabled=not args.quiet))
+    print(format_process_summary(summary, args.out))
+    return 0
+
+
+def format_process_summary(summary, out_dir) -> str:
+    """Describe in a few lines what ``process`` did and how well."""
+    lines = [f"processed {summary['bag']}: {summary['samples']} samples x {summary['sensors']} "
+             f"sensors, {summary['duration_s']:.1f} s of data in {summary['processing_s']:.1f} s "
+             f"({summary['realtime_factor']:.0f}x real time; filter alone "
+             f"{summary['filter_realtime_factor']:.0f}x)",
+             f"model: {summary['model']} ({summary['model_states']} states), filter: "
+             f"{summary['filter']}, band {summary['identifiable_band_m'][0] * 100:.1f} cm to "
+             f"{summary['identifiable_band_m'][1]:g} m, odometry scale error "
+             f"{summary['odometry_scale_error'] * 100:+.4f} %"]
+    for rail, acc in summary.get('accuracy', {}).items():
+        lines.append(f"{rail} rail vs truth: correlation {acc['correlation']:.3f} "
+                     f"({acc['correlation_outside_defects']:.3f} outside defects), "
+                     f"1/3-octave levels within {acc['max_abs_level_error_db']:.1f} dB "
+                     f"({len(acc['bands_m'])} bands)")
+    lines.append(f'outputs in {out_dir}: roughness.csv, summary.json, roughness.png')
+    return '\n'.join(lines)
+
+
 def _report_contact(result) -> None:
     fraction = result.contact_loss_fraction
     if fraction > 0:
@@ -80,6 +120,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='bag directory to create')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser('process', help='estimate roughness from a bag (offline)')
+    p.add_argument('bag', help='rosbag2 directory (metadata.yaml + .mcap)')
+    p.add_argument('--vehicle', required=True, help='vehicle YAML file')
+    p.add_argument('--out', required=True, help='output directory')
+    p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_process)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

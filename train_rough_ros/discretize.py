@@ -11,10 +11,18 @@ resonance of the default coach from 166.6 Hz to 152 Hz and folds the ~540 Hz
 axle-box-on-bearing modes, above Nyquist, down to ~330 Hz: the response is 12 % off at 100 Hz
 and several times off near the resonance.
 
-``tustin_prewarped`` (the default): Tustin of a model whose modes were prewarped one by one
-(:func:`prewarped_state_space`). It keeps Tustin's zeros at ``z = -1`` and its well-conditioned
-feedthrough, and puts each resonance below the cap where it belongs: within 0.4 % below
-100 Hz at 1 kHz for the default coach (``test/test_discretize.py``).
+``tustin_prewarped`` (the default): Tustin of the model with its wheelset-on-contact modes
+prewarped by two physical parameters (:func:`contact_prewarped_model`: the contact stiffness,
+in ``K`` and in the input force together, and the wheelsets' roll inertia), so that Tustin
+maps the bounce and roll resonances back to their true frequencies. It keeps Tustin's zeros
+(on or inside the unit circle, hence a stable inverse for the DKF) and its well-conditioned
+feedthrough; for the default coach at 1 kHz it is within 1 % of the continuous response below
+100 Hz on every path of a sensor to its own wheelset (``test/test_discretize.py``), 10-28 %
+at the resonance peaks, against 12 % at 100 Hz and +260 % / +580 % there for plain Tustin.
+Above ~200 Hz both are limited by the axle-box-on-bearing modes, which lie above Nyquist.
+A mode-by-mode prewarp (each mode to ``(2/T) tan(wT/2)``) was tried and rejected: it spreads
+the input force onto the axle boxes and puts transmission zeros outside the unit circle
+(|z| up to 3), and the DKF diverges.
 """
 from dataclasses import replace
 from typing import Optional, Sequence
@@ -22,8 +30,7 @@ from typing import Optional, Sequence
 import numpy as np
 import scipy.linalg as sla
 
-from .model import (SecondOrderModel, StateSpace, _input_list, state_space,
-                    state_space_from_matrices)
+from .model import SecondOrderModel, StateSpace, state_space
 
 METHODS = ('tustin', 'tustin_prewarped')
 
@@ -41,37 +48,114 @@ def tustin(ss: StateSpace, fs_hz: float) -> StateSpace:
     return replace(ss, A=A_d, B=B_d, C=C_d, D=D_d, dt_s=T, method='tustin')
 
 
-def prewarped_state_space(model: SecondOrderModel, fs_hz: float,
-                          inputs: Optional[Sequence[int]] = None,
-                          cap_fraction: float = 0.9) -> StateSpace:
-    """Continuous state space of ``model`` with every mode prewarped for Tustin at ``fs_hz``.
+def contact_prewarped_model(model: SecondOrderModel, fs_hz: float,
+                            iterations: int = 12) -> SecondOrderModel:
+    """Prewarp the wheelset-on-contact modes for Tustin by two physical parameters.
 
-    In the undamped modes ``Phi`` (``Phi^T M Phi = I``, ``Phi^T K Phi = diag(w^2)``) each
-    mode's frequency becomes ``w' = (2/T) tan(w T/2)``, so that Tustin maps its resonance back
-    to ``w``; its damping ratio is kept (``c'_ij = c_ij sqrt(w'_i w'_j / (w_i w_j))``) and its
-    stiffness input is scaled by ``(w'/w)^2``, so that its static response is unchanged. In
-    physical coordinates ``K' = M Phi diag(w'^2) Phi^T M`` and ``F' = M Phi diag((w'/w)^2)
-    Phi^T F``. The contact-dashpot input stays on the wheels: spread to the axle boxes it would
-    need a feedthrough of ``r'`` that a state space in ``r`` cannot carry. A mode at or above
-    ``cap_fraction * fs/2`` (the axle-box-on-bearing modes, ~540 Hz) cannot be placed right by
-    any transform with its zeros at ``z = -1``; it is put at the cap, its static response kept.
+    Tustin maps a continuous resonance ``w'`` to ``(2/T) atan(w' T/2)``: to land a mode at its
+    true ``w``, its frequency must first become ``(2/T) tan(w T/2)``. The wheelset bounce
+    modes are set by the contact springs, so ``k_H`` is scaled by ``kappa`` in ``K`` and in the
+    input force ``W K_H r`` together (the static response stays: the wheel still follows the
+    rail), ``c_H`` by ``sqrt(kappa)`` (same damping ratio). The roll modes then land by
+    scaling the wheelsets' roll inertia by ``mu``. Both come from a fixed-point iteration.
+    Unlike a mode-by-mode prewarp, this keeps the physical structure: no force reaches the
+    axle boxes directly, so the zeros stay those of a Tustin-discretised mechanical system (on
+    or inside the unit circle) and the DKF's inverse stays stable.
     """
     T = 1.0 / fs_hz
-    inputs = _input_list(model, inputs)
-    w2, phi = sla.eigh(model.K, model.M)
-    w = np.sqrt(np.maximum(w2, 0.0))
-    w_target = np.minimum(w, cap_fraction * np.pi * fs_hz)
-    w_new = (2.0 / T) * np.tan(w_target * T / 2.0)
-    ratio = np.where(w > 0, w_new / np.where(w > 0, w, 1.0), 1.0)
-    to_physical = model.M @ phi                          # = Phi^-T
-    K_new = to_physical @ np.diag(w_new ** 2) @ to_physical.T
-    root = np.sqrt(ratio)
-    C_new = to_physical @ (root[:, None] * (phi.T @ model.C @ phi) * root[None, :]) @ to_physical.T
-    force_scale = to_physical @ np.diag(ratio ** 2) @ phi.T
-    W = model.W[:, inputs]
-    return state_space_from_matrices(
-        model, _symmetric(K_new), _symmetric(C_new),
-        force_scale @ (W * model.k_h_n_per_m[inputs]), W * model.c_h_ns_per_m, inputs)
+    G, k_h = model.G_contact, model.k_h_n_per_m
+    roll = [i for i, name in enumerate(model.dof_names) if name.startswith('wheelset')
+            and name.endswith('roll')]
+    bounce_modes, roll_modes = _wheelset_modes(model)
+    w_true = _undamped_frequencies(model)
+    kappa, mu = 1.0, 1.0
+    scaled = model
+    for _ in range(iterations):
+        M = model.M.copy()
+        M[roll, roll] *= mu
+        scaled = replace(
+            model, M=M, K=model.K + (kappa - 1.0) * G.T @ (k_h[:, None] * G),
+            C=model.C + (np.sqrt(kappa) - 1.0) * model.c_h_ns_per_m * G.T @ G,
+            k_h_n_per_m=kappa * k_h, c_h_ns_per_m=np.sqrt(kappa) * model.c_h_ns_per_m)
+        w_mapped = (2.0 / T) * np.arctan(_undamped_frequencies(scaled) * T / 2.0)
+        bounce_error = np.exp(np.mean(np.log(w_true[bounce_modes] / w_mapped[bounce_modes])))
+        roll_error = np.exp(np.mean(np.log(w_true[roll_modes] / w_mapped[roll_modes])))
+        kappa *= bounce_error ** 2
+        mu *= (bounce_error / roll_error) ** 2
+    return scaled
+
+
+def _undamped_frequencies(model: SecondOrderModel) -> np.ndarray:
+    """Return the undamped natural angular frequencies (rad/s), ascending."""
+    return np.sqrt(np.maximum(sla.eigh(model.K, model.M, eigvals_only=True), 0.0))
+
+
+def _wheelset_modes(model: SecondOrderModel):
+    """Return the indices of the undamped modes led by wheelset bounce, and by roll."""
+    _, phi = sla.eigh(model.K, model.M)
+    energy = np.diag(model.M)[:, None] * phi ** 2
+    leaders = [model.dof_names[int(np.argmax(e))] for e in energy.T]
+    bounce = [i for i, name in enumerate(leaders) if name.startswith('wheelset')
+              and name.endswith('bounce')]
+    roll = [i for i, name in enumerate(leaders) if name.startswith('wheelset')
+            and name.endswith('roll')]
+    return bounce, roll
+
+
+def with_bearing_scale(model: SecondOrderModel, scale: float) -> SecondOrderModel:
+    """``model`` with the bearing stiffness times ``scale`` (damping times its root)."""
+    g = model.bearing_coupling
+    outer = g.T @ g
+    return replace(model, K=model.K + (scale - 1.0) * model.bearing_k_n_per_m * outer,
+                   C=model.C + (np.sqrt(scale) - 1.0) * model.bearing_c_ns_per_m * outer,
+                   bearing_k_n_per_m=scale * model.bearing_k_n_per_m,
+                   bearing_c_ns_per_m=np.sqrt(scale) * model.bearing_c_ns_per_m)
+
+
+def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 0.32),
+                    n_freq: int = 41) -> SecondOrderModel:
+    """Return the model Tustin should discretise: contact modes prewarped, bearing matched.
+
+    The axle-box-on-bearing modes (~540 Hz for the default coach) lie above Nyquist, where no
+    Tustin model can place them; what counts is their skirt inside the band, which raises the
+    axle-box response by ~28 % at 250 Hz. Tustin maps them to ~330 Hz instead, several times
+    too high. The bearing stiffness is therefore scaled (a 1-D search over 0.5..20) so that
+    the discrete response of each axle box to its own wheel matches the continuous one best
+    (least rms dB error) between ``band_fraction`` of ``fs``; for each candidate the
+    contact modes are prewarped by :func:`contact_prewarped_model`.
+    """
+    if model.bearing_coupling is None or model.bearing_k_n_per_m <= 0:
+        return contact_prewarped_model(model, fs_hz)
+    f_hz = np.linspace(band_fraction[0] * fs_hz, band_fraction[1] * fs_hz, n_freq)
+    reference = frequency_response(state_space(model), f_hz)
+    pairs = _own_wheel_paths(model)
+
+    def error_db(scale: float):
+        candidate = contact_prewarped_model(with_bearing_scale(model, scale), fs_hz)
+        response = frequency_response(tustin(state_space(candidate), fs_hz), f_hz)
+        ratio = np.array([response[:, o, i] / reference[:, o, i] for o, i in pairs])
+        return float(np.sqrt(np.mean((20 * np.log10(np.abs(ratio))) ** 2))), candidate
+
+    scales = np.geomspace(0.5, 20.0, 13)
+    errors = [error_db(scale)[0] for scale in scales]
+    best = int(np.argmin(errors))
+    lo, hi = scales[max(best - 1, 0)], scales[min(best + 1, len(scales) - 1)]
+    for _ in range(10):   # golden-section refinement between the neighbours
+        m1, m2 = lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo)
+        if error_db(m1)[0] < error_db(m2)[0]:
+            hi = m2
+        else:
+            lo = m1
+    return error_db(0.5 * (lo + hi))[1]
+
+
+def _own_wheel_paths(model: SecondOrderModel):
+    """(sensor, wheel) index pairs of each sensor and the wheel at its own axle-box end."""
+    pairs = []
+    for o, row in enumerate(model.sensor_rows):
+        _, _, wheelset, side = model.dof_names[int(np.argmax(row))].split()   # axle box j side
+        pairs.append((o, list(model.wheel_names).index(f'w{wheelset}_{side}')))
+    return pairs
 
 
 def discrete_model(model: SecondOrderModel, fs_hz: float, method: str = 'tustin_prewarped',
@@ -80,7 +164,8 @@ def discrete_model(model: SecondOrderModel, fs_hz: float, method: str = 'tustin_
     if method == 'tustin':
         return tustin(state_space(model, inputs), fs_hz)
     if method == 'tustin_prewarped':
-        return replace(tustin(prewarped_state_space(model, fs_hz, inputs), fs_hz), method=method)
+        return replace(tustin(state_space(prewarped_model(model, fs_hz), inputs), fs_hz),
+                       method=method)
     raise ValueError(f'unknown discretisation {method!r}; expected one of {METHODS}')
 
 
@@ -96,10 +181,6 @@ def frequency_response(ss: StateSpace, f_hz) -> np.ndarray:
     for k, point in enumerate(points):
         out[k] = ss.C @ np.linalg.solve(point * np.eye(n) - ss.A, ss.B) + ss.D
     return out
-
-
-def _symmetric(matrix: np.ndarray) -> np.ndarray:
-    return 0.5 * (matrix + matrix.T)
 
 
 def _check_continuous(ss: StateSpace, fs_hz: float) -> None:

@@ -89,6 +89,9 @@ class SecondOrderModel:
     static_wheel_load_n: np.ndarray
     dofs: Tuple[int, ...]
     c_h_ns_per_m: float = 0.0
+    bearing_coupling: Optional[np.ndarray] = None   # (8, n): axle box minus wheelset point
+    bearing_k_n_per_m: float = 0.0
+    bearing_c_ns_per_m: float = 0.0
 
     @property
     def W(self) -> np.ndarray:
@@ -108,8 +111,11 @@ def _coupling(n: int, terms: Sequence[Tuple[int, float]]) -> np.ndarray:
     return g
 
 
-def suspension_elements(vehicle: Vehicle):
-    """Yield ``(g, k, c)`` for every suspension element: relative deflection ``g @ u``."""
+def suspension_elements(vehicle: Vehicle, only: Optional[str] = None):
+    """Yield ``(g, k, c)`` for every suspension element: relative deflection ``g @ u``.
+
+    ``only`` (``secondary``, ``primary`` or ``bearing``) restricts to one kind.
+    """
     sec, pri, bear = vehicle.secondary, vehicle.primary, vehicle.bearing
     for b, xb in enumerate(vehicle.bogie_offsets_m, start=1):
         for side in SIDES:
@@ -117,7 +123,8 @@ def suspension_elements(vehicle: Vehicle):
             g = _coupling(N_DOF, [
                 (car_dof('bounce'), 1.0), (car_dof('pitch'), xb), (car_dof('roll'), y),
                 (bogie_dof(b, 'bounce'), -1.0), (bogie_dof(b, 'roll'), -y)])
-            yield g, sec.stiffness_n_per_m, sec.damping_ns_per_m
+            if only in (None, 'secondary'):
+                yield g, sec.stiffness_n_per_m, sec.damping_ns_per_m
     for j, xw in enumerate(vehicle.wheelset_offsets_m, start=1):
         b = vehicle.bogie_of_wheelset(j)
         x_in_bogie = xw - vehicle.bogie_offsets_m[b - 1]
@@ -127,11 +134,13 @@ def suspension_elements(vehicle: Vehicle):
             g = _coupling(N_DOF, [
                 (bogie_dof(b, 'bounce'), 1.0), (bogie_dof(b, 'pitch'), x_in_bogie),
                 (bogie_dof(b, 'roll'), y), (box, -1.0)])
-            yield g, pri.stiffness_n_per_m, pri.damping_ns_per_m
+            if only in (None, 'primary'):
+                yield g, pri.stiffness_n_per_m, pri.damping_ns_per_m
             # The bearing sits under the primary spring, at the same lateral position.
             g = _coupling(N_DOF, [
                 (box, 1.0), (wheelset_dof(j, 'bounce'), -1.0), (wheelset_dof(j, 'roll'), -y)])
-            yield g, bear.stiffness_n_per_m, bear.damping_ns_per_m
+            if only in (None, 'bearing'):
+                yield g, bear.stiffness_n_per_m, bear.damping_ns_per_m
 
 
 def contact_geometry(vehicle: Vehicle) -> np.ndarray:
@@ -210,6 +219,7 @@ def full_model(vehicle: Vehicle) -> SecondOrderModel:
     K = 0.5 * (K + K.T)  # exact symmetry, whatever the rounding of the products
     c_h = vehicle.contact.damping_ns_per_m
     C = C + c_h * G.T @ G
+    bearings = np.array([g for g, k, c in suspension_elements(vehicle, only='bearing')])
     sensor_rows = np.zeros((len(vehicle.sensors), N_DOF))
     for i, sensor in enumerate(vehicle.sensors):
         sensor_rows[i, axle_box_dof(sensor.wheelset, sensor.side)] = 1.0
@@ -218,7 +228,9 @@ def full_model(vehicle: Vehicle) -> SecondOrderModel:
         sensor_rows=sensor_rows, dof_names=tuple(dof_names()),
         wheel_names=tuple(vehicle.wheel_names()),
         sensor_names=tuple(s.name for s in vehicle.sensors), static_wheel_load_n=loads,
-        dofs=tuple(range(N_DOF)), c_h_ns_per_m=c_h)
+        dofs=tuple(range(N_DOF)), c_h_ns_per_m=c_h, bearing_coupling=bearings,
+        bearing_k_n_per_m=vehicle.bearing.stiffness_n_per_m,
+        bearing_c_ns_per_m=vehicle.bearing.damping_ns_per_m)
 
 
 def reduced_model(full: SecondOrderModel) -> SecondOrderModel:
@@ -234,7 +246,7 @@ def reduced_model(full: SecondOrderModel) -> SecondOrderModel:
     return replace(
         full, M=full.M[block], C=full.C[block], K=full.K[block],
         K_suspension=full.K_suspension[block], G_contact=full.G_contact[:, lower],
-        sensor_rows=full.sensor_rows[:, lower],
+        sensor_rows=full.sensor_rows[:, lower], bearing_coupling=full.bearing_coupling[:, lower],
         dof_names=tuple(full.dof_names[i] for i in lower), dofs=tuple(LOWER_DOFS))
 
 

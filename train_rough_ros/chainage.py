@@ -1,0 +1,121 @@
+"""Chainage from odometry, and the odometry scale calibrated from the wheelsets' delays.
+
+Chainage of wheel ``j`` at time ``t``: ``x_j(t) = x_0 + d(t) / (1 + s) + o_j``, with ``d`` the
+odometry distance (``pose.position.x``, or the integral of ``twist.linear.x``), ``s`` the
+odometry's scale error (it reads ``1 + s`` times the true distance) and ``o_j`` the wheelset's
+offset from the reference point.
+
+Calibration: in uncorrected chainage ``X_j = x_0 + d + o_j`` a rail point ``x`` appears at
+``X_j = (1 + s)(x - x_0) + x_0 - s o_j``: the profile seen by wheel ``j`` is shifted against
+that of wheel ``k`` by ``tau_jk = s (o_k - o_j)``, so the lag of the cross-correlation peak of
+two wheels on the same rail, ``r_j(X) ~ r_k(X - tau)``, gives ``s = tau / (o_k - o_j)``. All
+pairs are combined by least squares (weights ``(o_k - o_j)^2``) over correlations summed over
+the whole run, so the estimate sharpens with distance.
+"""
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+from scipy import signal
+
+
+class OdometryBuffer:
+    """Odometry samples received so far; distance interpolated at sample stamps."""
+
+    def __init__(self, source: str = 'distance'):
+        if source not in ('distance', 'speed'):
+            raise ValueError(f"chainage source must be 'distance' or 'speed', got {source!r}")
+        self.source = source
+        self.t_s = np.zeros(0)
+        self.d_m = np.zeros(0)
+        self.v_mps = np.zeros(0)
+
+    def push(self, t_s: np.ndarray, distance_m: np.ndarray, speed_mps: np.ndarray) -> int:
+        """Append samples newer than the last one; returns how many were dropped as late."""
+        t_s = np.asarray(t_s, dtype=float)
+        last = self.t_s[-1] if len(self.t_s) else -np.inf
+        running = np.maximum.accumulate(np.concatenate([[last], t_s]))[:-1]
+        keep = (t_s > running) & np.isfinite(distance_m) & np.isfinite(speed_mps)
+        t_s, distance_m, speed_mps = t_s[keep], np.asarray(distance_m)[keep], np.asarray(
+            speed_mps)[keep]
+        if self.source == 'speed' and len(t_s):
+            t_prev = self.t_s[-1] if len(self.t_s) else t_s[0]
+            v_prev = self.v_mps[-1] if len(self.v_mps) else speed_mps[0]
+            d_prev = self.d_m[-1] if len(self.d_m) else 0.0
+            t_all = np.concatenate([[t_prev], t_s])
+            v_all = np.concatenate([[v_prev], speed_mps])
+            distance_m = d_prev + np.cumsum(0.5 * (v_all[1:] + v_all[:-1]) * np.diff(t_all))
+        self.t_s = np.concatenate([self.t_s, t_s])
+        self.d_m = np.concatenate([self.d_m, distance_m])
+        self.v_mps = np.concatenate([self.v_mps, speed_mps])
+        return int((~keep).sum())
+
+    @property
+    def latest_s(self) -> float:
+        """Stamp of the newest odometry sample (-inf if none)."""
+        return float(self.t_s[-1]) if len(self.t_s) else -np.inf
+
+    def at(self, t_s: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Distance (m) and speed (m/s) at ``t_s``, linear in time between samples."""
+        return np.interp(t_s, self.t_s, self.d_m), np.interp(t_s, self.t_s, self.v_mps)
+
+    def forget_before(self, t_s: float) -> None:
+        """Drop samples older than ``t_s`` but keep one before it for interpolation."""
+        cut = max(0, int(np.searchsorted(self.t_s, t_s)) - 2)
+        self.t_s, self.d_m, self.v_mps = self.t_s[cut:], self.d_m[cut:], self.v_mps[cut:]
+
+
+class ScaleCalibrator:
+    """Estimate the odometry scale error ``s`` from the lags between wheels on one rail.
+
+    ``profiles`` are per-wheel roughness estimates on a common uncorrected-chainage grid of
+    spacing ``dx_m`` (band-passed, NaN where unknown); :meth:`update` adds the cross-correlation
+    of each pair over a new window to the running sums, :attr:`scale_error` is the estimate.
+    """
+
+    def __init__(self, offsets_m: Dict[int, float], rails: Dict[int, str], dx_m: float,
+                 max_scale_error: float = 0.02):
+        self.offsets = offsets_m
+        self.dx = dx_m
+        self.pairs: List[Tuple[int, int]] = [
+            (j, k) for j in offsets_m for k in offsets_m
+            if j < k and rails[j] == rails[k] and abs(offsets_m[j] - offsets_m[k]) > 1.0]
+        span = max((abs(offsets_m[j] - offsets_m[k]) for j, k in self.pairs), default=0.0)
+        self.max_lag = int(np.ceil(max_scale_error * span / dx_m)) + 2
+        self.sums = {pair: np.zeros(2 * self.max_lag + 1) for pair in self.pairs}
+        self.scale_error: Optional[float] = None
+        self.pair_estimates: Dict[Tuple[int, int], float] = {}
+
+    def update(self, profiles: Dict[int, np.ndarray]) -> Optional[float]:
+        """Add one window (same grid for all wheels) and re-estimate ``s``."""
+        for pair in self.pairs:
+            a, b = profiles.get(pair[0]), profiles.get(pair[1])
+            if a is None or b is None:
+                continue
+            both = np.isfinite(a) & np.isfinite(b)
+            if both.sum() < 8 * self.max_lag:
+                continue
+            a0 = np.where(np.isfinite(a), a, 0.0)
+            b0 = np.where(np.isfinite(b), b, 0.0)
+            full = signal.correlate(a0, b0, mode='full', method='fft')
+            centre = len(b0) - 1
+            self.sums[pair] += full[centre - self.max_lag:centre + self.max_lag + 1]
+        return self._estimate()
+
+    def _estimate(self) -> Optional[float]:
+        numerator = denominator = 0.0
+        for (j, k), corr in self.sums.items():
+            if not np.any(corr):
+                continue
+            peak = int(np.argmax(corr))
+            if peak in (0, len(corr) - 1):
+                continue
+            y0, y1, y2 = corr[peak - 1:peak + 2]
+            shift = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2) if (y0 - 2 * y1 + y2) != 0 else 0.0
+            tau_m = (peak - self.max_lag + shift) * self.dx
+            spacing = self.offsets[k] - self.offsets[j]
+            self.pair_estimates[(j, k)] = tau_m / spacing
+            numerator += tau_m * spacing
+            denominator += spacing ** 2
+        if denominator > 0:
+            self.scale_error = numerator / denominator
+        return self.scale_error

@@ -1,0 +1,209 @@
+"""The Dual Kalman Filter (Eftekhar Azam, Chatzi & Papadimitriou 2015) for unknown inputs.
+
+System, discrete (``x_k = A x_{k-1} + B p_{k-1}``, ``y_k = C x_k + D p_k``, as Tustin gives it):
+
+    p_k = p_{k-1} + eta_k,           eta ~ N(0, Q_p)         (input as a random walk)
+    x_k = A x_{k-1} + B p_{k-1} + w, w   ~ N(0, Q_x)
+    y_k = C x_k + D p_k + v,         v   ~ N(0, R)
+
+One step, given ``x_{k-1}, p_{k-1}``:
+
+1. state prediction      ``x_k^- = A x_{k-1} + B p_{k-1}``,  ``P_x^- = A P_x A^T + Q_x``
+2. input stage           ``P_p^- = P_p + Q_p``,
+   ``G_p = P_p^- D^T (D P_p^- D^T + R)^-1``,
+   ``p_k = p_{k-1} + G_p (y_k - C x_k^- - D p_{k-1})``,  ``P_p = P_p^- - G_p D P_p^-``
+3. state stage           ``G_x = P_x^- C^T (C P_x^- C^T + R)^-1``,
+   ``x_k = x_k^- + G_x (y_k - C x_k^- - D p_k)``,        ``P_x = P_x^- - G_x C P_x^-``
+
+The input stage predicts the output from the *propagated* state ``C x_k^-``; the published
+form ``y_k - C x_{k-1} - D p_k^-`` makes the input absorb the state's own change over one step
+and loses the long wavelengths unless ``Q_x`` is tiny (``shared/ESTIMATION_NOTES.md``).
+Covariances are kept symmetric and gains come from Cholesky solves, never inverses.
+
+The two covariance recursions do not depend on the data, so their fixed points are two
+discrete algebraic Riccati equations: :class:`SteadyStateDKF` uses those constant gains and
+is a linear time-invariant filter ``z_k = F z_{k-1} + H y_k`` on ``z = [x; p]``.
+Units follow the model: here ``p`` is roughness in m, so ``Q_p`` is m^2 per sample, ``R`` is
+(m/s^2)^2 and ``Q_x`` is in the units of the model's states squared.
+"""
+from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+import scipy.linalg as sla
+
+from .model import StateSpace
+
+try:  # the steady-state recursion is the one per-sample loop of the estimator
+    from numba import njit
+except ImportError:  # pragma: no cover - plain Python where numba is absent
+    def njit(*args, **kwargs):
+        """Stand-in for numba.njit: run the function as plain Python."""
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+@njit(cache=True)
+def _lti_run(F, drive, z, n_state, out):
+    """``z_k = F z_{k-1} + drive_k``; writes ``z_k[n_state:]`` into ``out[k]``; returns z."""
+    for k in range(drive.shape[0]):
+        z = F @ z + drive[k]
+        out[k] = z[n_state:]
+    return z
+
+
+@dataclass(frozen=True)
+class Covariances:
+    """Noise covariances of the DKF (diagonal): per-input ``Q_p``, scalar ``Q_x``, ``R``."""
+
+    q_p: np.ndarray       # (n_in,) m^2 per sample
+    q_x: float            # state units^2 per sample, times I
+    r: np.ndarray         # (n_out,) (m/s^2)^2
+
+    def __post_init__(self):
+        for name in ('q_p', 'r'):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if np.any(~np.isfinite(value)) or np.any(value <= 0):
+                raise ValueError(f'{name} must be finite and > 0')
+        if not np.isfinite(self.q_x) or self.q_x < 0:
+            raise ValueError('q_x must be finite and >= 0')
+
+
+def _gain(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Kalman gain ``P H^T (H P H^T + R)^-1`` by a Cholesky solve; returns gain and S."""
+    S = H @ P @ H.T + R
+    S = 0.5 * (S + S.T)
+    factor = sla.cho_factor(S)
+    gain = sla.cho_solve(factor, H @ P).T
+    return gain, S
+
+
+class DualKalmanFilter:
+    """Time-varying DKF; ``step`` one sample, ``run`` many. ``mask`` marks present outputs."""
+
+    def __init__(self, ss: StateSpace, cov: Covariances, p0_var: float = 1e-8,
+                 x0_var: float = 0.0):
+        self.A, self.B, self.C, self.D = ss.A, ss.B, ss.C, ss.D
+        n, m = ss.A.shape[0], ss.B.shape[1]
+        self.Q_p = np.diag(np.broadcast_to(cov.q_p, (m,)).astype(float))
+        self.Q_x = cov.q_x * np.eye(n)
+        self.R = np.diag(np.broadcast_to(cov.r, (ss.C.shape[0],)).astype(float))
+        self.x = np.zeros(n)
+        self.p = np.zeros(m)
+        self.P_x = x0_var * np.eye(n)
+        self.P_p = p0_var * np.eye(m)
+
+    def step(self, y: np.ndarray, mask: Optional[np.ndarray] = None) -> np.ndarray:
+        """Update with one output sample ``y`` (n_out,); returns the input estimate ``p_k``."""
+        if mask is None:
+            mask = np.isfinite(y)
+        x_pred = self.A @ self.x + self.B @ self.p
+        P_x = self.A @ self.P_x @ self.A.T + self.Q_x
+        P_p = self.P_p + self.Q_p
+        if mask.any():
+            y_m, C, D = y[mask], self.C[mask], self.D[mask]
+            R = self.R[np.ix_(mask, mask)]
+            G_p, S_p = _gain(P_p, D, R)
+            self.p = self.p + G_p @ (y_m - C @ x_pred - D @ self.p)
+            P_p = P_p - G_p @ S_p @ G_p.T
+            G_x, S_x = _gain(P_x, C, R)
+            x_pred = x_pred + G_x @ (y_m - C @ x_pred - D @ self.p)
+            P_x = P_x - G_x @ S_x @ G_x.T
+        self.x = x_pred
+        self.P_x = 0.5 * (P_x + P_x.T)
+        self.P_p = 0.5 * (P_p + P_p.T)
+        return self.p.copy()
+
+    def run(self, Y: np.ndarray) -> np.ndarray:
+        """Filter ``Y`` (n_samples, n_out), NaN where a sample is missing; returns inputs."""
+        out = np.empty((len(Y), self.B.shape[1]))
+        for k, y in enumerate(Y):
+            out[k] = self.step(y)
+        return out
+
+
+def steady_state_gains(ss: StateSpace, cov: Covariances, mask: Optional[np.ndarray] = None):
+    """Constant gains ``G_p, G_x`` and prior covariances from the two DAREs.
+
+    Input stage: ``P_p^-`` solves the DARE of ``(A=I, C=D, Q=Q_p, R)``; state stage: ``P_x^-``
+    solves that of ``(A, C, Q_x, R)`` (a tiny floor keeps ``Q_x = 0`` solvable).
+    """
+    if mask is None:
+        mask = np.ones(ss.C.shape[0], dtype=bool)
+    C, D = ss.C[mask], ss.D[mask]
+    R = np.diag(np.broadcast_to(cov.r, (ss.C.shape[0],))[mask].astype(float))
+    m, n = ss.B.shape[1], ss.A.shape[0]
+    Q_p = np.diag(np.broadcast_to(cov.q_p, (m,)).astype(float))
+    P_p = sla.solve_discrete_are(np.eye(m), D.T, Q_p, R)
+    G_p, _ = _gain(P_p, D, R)
+    q_x = max(cov.q_x, 1e-30 * np.abs(ss.A).max())
+    P_x = sla.solve_discrete_are(ss.A.T, C.T, q_x * np.eye(n), R)
+    G_x, _ = _gain(P_x, C, R)
+    return G_p, G_x, P_p, P_x
+
+
+class SteadyStateDKF:
+    """The DKF with constant gains: ``z_k = F z_{k-1} + H y_k``, ``z = [x; p]``.
+
+    From the steps above with fixed ``G_p, G_x``:
+    ``p_k = (I - G_p (C B + D)) p_{k-1} - G_p C A x_{k-1} + G_p y_k`` and
+    ``x_k = (I - G_x C)(A x_{k-1} + B p_{k-1}) - G_x D p_k + G_x y_k``.
+    A sample with missing outputs uses gains for the outputs present (cached per pattern).
+    """
+
+    def __init__(self, ss: StateSpace, cov: Covariances):
+        self.ss, self.cov = ss, cov
+        self.n, self.m = ss.A.shape[0], ss.B.shape[1]
+        self.z = np.zeros(self.n + self.m)
+        self._systems: Dict[bytes, Tuple[np.ndarray, np.ndarray]] = {}
+        full = np.ones(ss.C.shape[0], dtype=bool)
+        self.F, self.H = self._system(full)
+        self.input_variance = np.diag(steady_state_gains(ss, cov)[2]).copy()
+
+    def _system(self, mask: np.ndarray):
+        key = mask.tobytes()
+        if key not in self._systems and not mask.any():
+            # Nothing measured: predict only (the input holds, the state propagates).
+            F = np.block([[self.ss.A, self.ss.B], [np.zeros((self.m, self.n)), np.eye(self.m)]])
+            self._systems[key] = (F, np.zeros((self.n + self.m, len(mask))))
+        if key not in self._systems:
+            A, B, C, D = self.ss.A, self.ss.B, self.ss.C[mask], self.ss.D[mask]
+            G_p, G_x, _, _ = steady_state_gains(self.ss, self.cov, mask)
+            n, m = self.n, self.m
+            F_pp = np.eye(m) - G_p @ (C @ B + D)
+            F_px = -G_p @ C @ A
+            I_GC = np.eye(n) - G_x @ C
+            F_xx = I_GC @ A - G_x @ D @ F_px
+            F_xp = I_GC @ B - G_x @ D @ F_pp
+            F = np.block([[F_xx, F_xp], [F_px, F_pp]])
+            H_x = G_x - G_x @ D @ G_p
+            H = np.zeros((n + m, len(mask)))
+            H[:, mask] = np.vstack([H_x, G_p])
+            self._systems[key] = (F, H)
+        return self._systems[key]
+
+    def reset(self) -> None:
+        """Forget the state (after a gap in the data)."""
+        self.z[:] = 0.0
+
+    def run(self, Y: np.ndarray) -> np.ndarray:
+        """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in)."""
+        Y = np.asarray(Y, dtype=float)
+        present = np.isfinite(Y)
+        complete = present.all(axis=1)
+        drive = np.where(present, Y, 0.0) @ self.H.T          # (n, n+m), full-mask gains
+        out = np.empty((len(Y), self.m))
+        z = self.z
+        start = 0
+        for k in list(np.flatnonzero(~complete)) + [len(Y)]:
+            if k > start:   # a run of complete samples: the compiled loop
+                z = _lti_run(self.F, np.ascontiguousarray(drive[start:k]), z, self.n,
+                             out[start:k])
+            if k < len(Y):  # a sample with missing outputs: gains for the ones present
+                F_k, H_k = self._system(present[k])
+                z = F_k @ z + H_k @ np.where(present[k], Y[k], 0.0)
+                out[k] = z[self.n:]
+            start = k + 1
+        self.z = z
+        return out

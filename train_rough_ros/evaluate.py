@@ -1,0 +1,100 @@
+"""Accuracy against a simulated bag's truth: correlation and 1/3-octave levels per rail.
+
+Truth and estimate are compared on the estimate's grid, both band-limited by the same FIR
+band-pass (the identifiable band), away from the ends of the run (``edge_m``).
+"""
+import io
+from pathlib import Path
+import re
+from typing import Dict, Optional
+
+import numpy as np
+
+from .profile import apply_bandpass, bandpass_taps
+from .spectra import band_edges_m, third_octave_centres_m, third_octave_levels_db
+
+
+def load_profile_csv(path) -> Dict[str, np.ndarray]:
+    """Read ``chainage_m,left_m,right_m`` (empty cells as NaN)."""
+    with open(path, encoding='utf-8') as stream:
+        header = stream.readline().strip().split(',')
+        text = stream.read()
+    if ',,' in text or ',\n' in text:
+        text = re.sub(r',(?=,|\n|$)', ',nan', text)
+    data = np.loadtxt(io.StringIO(text), delimiter=',', ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def truth_on_grid(truth: Dict[str, np.ndarray], chainage_m: np.ndarray, rail: str) -> np.ndarray:
+    """Average the truth profile to the estimate's bins (box mean over one bin width)."""
+    x = truth['chainage_m']
+    values = truth[f'{rail}_m']
+    dx = float(np.median(np.diff(chainage_m)))
+    fine = float(np.median(np.diff(x)))
+    n = max(1, int(round(dx / fine)))
+    if n > 1:
+        kernel = np.ones(n) / n
+        values = np.convolve(values, kernel, mode='same')
+    return np.interp(chainage_m, x, values, left=np.nan, right=np.nan)
+
+
+def evaluation_bands(shortest_m: float, longest_m: float = 1.0) -> np.ndarray:
+    """1/3-octave centres whose whole band lies inside [shortest_m, longest_m]."""
+    centres = third_octave_centres_m(longest_m, shortest_m)
+    long_edge, short_edge = band_edges_m(centres)
+    return centres[(short_edge >= shortest_m * 0.999) & (long_edge <= longest_m * 1.13)]
+
+
+def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], shortest_m: float,
+            longest_m: float, edge_m: float = 30.0,
+            exclude: Optional[np.ndarray] = None) -> Dict[str, Dict]:
+    """Per rail: correlation, rms ratio and 1/3-octave level differences (dB) vs the truth.
+
+    ``exclude`` (n,) marks the isolated-defect zones. ``correlation`` is over all bins;
+    ``correlation_outside_defects`` without the zones. The 1/3-octave levels of the random
+    roughness are computed, as EN 15610 asks, with the zones bridged (set to zero in both
+    estimate and truth); ``level_error_all_db`` keeps them.
+    """
+    x = estimate['chainage_m']
+    dx = float(np.median(np.diff(x)))
+    taps = bandpass_taps(dx, longest_m, shortest_m)
+    bands = evaluation_bands(shortest_m)
+    results = {}
+    for rail in ('left', 'right'):
+        est = estimate[f'{rail}_m']
+        if not np.any(np.isfinite(est)):
+            continue
+        ref = apply_bandpass(truth_on_grid(truth, x, rail), taps)
+        ok = np.isfinite(est) & np.isfinite(ref)
+        ok &= (x >= x[ok].min() + edge_m) & (x <= x[ok].max() - edge_m) if ok.any() else ok
+        inner = ok & ~exclude if exclude is not None else ok
+        e, r = est[ok], ref[ok]
+        lev_e_all = third_octave_levels_db(e, dx, bands)
+        lev_r_all = third_octave_levels_db(r, dx, bands)
+        bridge = exclude[ok] if exclude is not None else np.zeros(len(e), dtype=bool)
+        lev_e = third_octave_levels_db(np.where(bridge, 0.0, e), dx, bands)
+        lev_r = third_octave_levels_db(np.where(bridge, 0.0, r), dx, bands)
+        results[rail] = {
+            'correlation': float(np.corrcoef(e, r)[0, 1]),
+            'correlation_outside_defects': float(np.corrcoef(est[inner], ref[inner])[0, 1]),
+            'rms_ratio': float(e.std() / r.std()),
+            'bins': int(ok.sum()),
+            'bands_m': [float(b) for b in bands],
+            'level_truth_db': [round(float(v), 2) for v in lev_r],
+            'level_estimate_db': [round(float(v), 2) for v in lev_e],
+            'level_error_db': [round(float(a - b), 2) for a, b in zip(lev_e, lev_r)],
+            'max_abs_level_error_db': float(np.max(np.abs(lev_e - lev_r))),
+            'level_error_all_db': [round(float(a - b), 2) for a, b in zip(lev_e_all, lev_r_all)],
+        }
+    return results
+
+
+def defect_mask(chainage_m: np.ndarray, defects_csv: Path, half_width_m: float = 1.0):
+    """Mark the bins within ``half_width_m`` of any truth defect (either rail)."""
+    mask = np.zeros(len(chainage_m), dtype=bool)
+    if not Path(defects_csv).is_file():
+        return mask
+    rows = np.genfromtxt(defects_csv, delimiter=',', names=True, dtype=None, encoding='utf-8')
+    for x in np.atleast_1d(rows['chainage_m']) if rows.size else []:
+        mask |= np.abs(chainage_m - float(x)) <= half_width_m
+    return mask

@@ -1,0 +1,96 @@
+"""Estimator parameters: defaults, units, validation; shared by ``process`` and the node.
+
+Loaded from a YAML mapping (``config/estimator.yaml``; the node reads the same names from its
+ROS parameters). Unknown names and bad values are one-line ``UserError``s.
+"""
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Optional
+
+from .errors import UserError
+from .yamlio import load_yaml
+
+FILTERS = ('steady_state', 'time_varying')
+MODELS = ('reduced', 'full')
+CHAINAGE_SOURCES = ('distance', 'speed')
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Everything the estimator can be told; each name carries its unit."""
+
+    model: str = 'reduced'                 # reduced (wheelsets + axle boxes) or full
+    filter: str = 'steady_state'           # steady_state (constant gains) or time_varying
+    discretization: str = 'tustin_prewarped'
+    q_p_m2: float = 1e-11                  # input random-walk variance per sample (m^2)
+    q_x: float = 1e-18                     # state process noise per sample (state units^2)
+    r_mps2_sq: Optional[float] = None      # measurement noise; None: from the Imu covariance
+    default_r_mps2_sq: float = 0.0025      # used when neither is given
+    sensor_delay_s: float = 0.00104        # anti-alias group delay of the sensors
+    bias_time_constant_s: float = 5.0      # causal gravity + bias removal
+    bin_m: float = 0.01                    # output chainage grid
+    longest_wavelength_m: float = 3.0      # identifiable band, long end (drift)
+    drift_highpass_hz: float = 1.0         # causal high-pass of each wheel's estimate
+    shortest_wavelength_m: Optional[float] = None  # short end; None: max_speed / (0.32 fs)
+    max_speed_mps: Optional[float] = None  # for the short end; None (offline): from the bag
+    min_speed_mps: float = 1.0             # below this nothing is binned (a stopped train)
+    max_gap_m: float = 0.25                # no interpolation across longer sample gaps
+    chainage_source: str = 'distance'      # distance: pose.position.x; speed: integrate
+    start_chainage_m: float = 0.0
+    scale_calibration: bool = True         # odometry scale from the wheelset delays
+    calibration_window_m: float = 50.0     # cross-correlation window
+    stamp_tolerance_s: float = 0.0002      # samples of the sensors closer than this: one instant
+    gap_reset_s: float = 0.1               # a gap in all sensors longer than this resets
+
+    def to_dict(self) -> dict:
+        """Plain-data form (for summary.json)."""
+        return asdict(self)
+
+
+_CHOICES = {'model': MODELS, 'filter': FILTERS, 'chainage_source': CHAINAGE_SOURCES,
+            'discretization': ('tustin', 'tustin_prewarped')}
+_MAY_BE_ZERO = {'q_x', 'sensor_delay_s', 'min_speed_mps'}
+_SIGNED = {'start_chainage_m'}
+_OPTIONAL = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
+
+
+def params_from_dict(data: dict, source: str = '<memory>',
+                     base: Optional[EstimatorParams] = None) -> EstimatorParams:
+    """Validate ``data`` (a subset of the parameters) on top of ``base`` (default values)."""
+    base = base or EstimatorParams()
+    known = {f.name: f for f in fields(EstimatorParams)}
+    values = {}
+    for name, value in (data or {}).items():
+        if name not in known:
+            raise UserError(f'{source}: {name}: unknown parameter')
+        default = getattr(EstimatorParams(), name)
+        if name in _CHOICES:
+            if value not in _CHOICES[name]:
+                raise UserError(f'{source}: {name}: must be one of {_CHOICES[name]}, '
+                                f'got {value!r}')
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise UserError(f'{source}: {name}: must be true or false, got {value!r}')
+        elif value is None and name in _OPTIONAL:
+            pass
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise UserError(f'{source}: {name}: must be a number, got {value!r}')
+            value = float(value)
+            if value != value or value in (float('inf'), float('-inf')):
+                raise UserError(f'{source}: {name}: must be finite')
+            if name not in _SIGNED and (value < 0 or (value == 0 and name not in _MAY_BE_ZERO)):
+                raise UserError(f'{source}: {name}: must be > 0, got {value:g}')
+        values[name] = value
+    params = replace(base, **values)
+    if params.shortest_wavelength_m is not None and \
+            params.shortest_wavelength_m >= params.longest_wavelength_m:
+        raise UserError(f'{source}: shortest_wavelength_m must be < longest_wavelength_m')
+    return params
+
+
+def load_params(path) -> EstimatorParams:
+    """Load a parameter file (YAML mapping; an ``estimator:`` section is also accepted)."""
+    data = load_yaml(path)
+    if 'estimator' in data and isinstance(data['estimator'], dict):
+        data = data['estimator']
+    return params_from_dict(data, source=str(path))

@@ -1,0 +1,163 @@
+"""Offline processing of a bag: the streaming estimator fed from a file, outputs on disk.
+
+Writes ``roughness.csv``, ``summary.json`` and ``roughness.png`` into ``OUT_DIR`` (written to a
+temporary folder first and moved in place at the end, so a failed run leaves no output that
+looks complete).
+"""
+import io
+import json
+from pathlib import Path
+import shutil
+import sys
+import time
+from typing import Callable, Dict, Optional
+
+import numpy as np
+
+from .bag import imu_topic, read_bag
+from .errors import UserError
+from .estimator import Bins, RoughnessEstimator
+from .evaluate import compare, defect_mask, load_profile_csv
+from .params import EstimatorParams
+from .preprocess import group_samples
+from .vehicle import Vehicle
+
+CHUNK_SAMPLES = 5000           # offline; the node pushes whatever arrived
+
+
+def load_inputs(bag_dir, vehicle: Vehicle, stamp_tolerance_s: float):
+    """Read the bag's sensor topics for ``vehicle``; returns instants (s), table, bag."""
+    topics = [imu_topic(s.name) for s in vehicle.sensors]
+    bag = read_bag(bag_dir, imu_topics=None)
+    missing = [t for t in topics if t not in bag.imu]
+    if not bag.imu:
+        raise UserError(f'{bag_dir}: no sensor_msgs/msg/Imu topics in the bag')
+    if missing:
+        raise UserError(f'{bag_dir}: the vehicle file {vehicle.source} names sensor topic '
+                        f'{missing[0]}, which the bag does not have (it has '
+                        f"{', '.join(sorted(bag.imu))})")
+    if bag.odom is None:
+        raise UserError(f'{bag_dir}: no /odom (nav_msgs/msg/Odometry) topic in the bag')
+    series = [bag.imu[t] for t in topics]
+    instants, table = group_samples([s.stamp_ns for s in series],
+                                    [s.accel_z_mps2 for s in series],
+                                    int(stamp_tolerance_s * 1e9))
+    return instants, table, bag
+
+
+def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
+                progress: Optional[Callable[[float], None]] = None,
+                figure: bool = True) -> Dict:
+    """Run the estimator over a bag and write the outputs; returns the summary."""
+    t_start = time.perf_counter()
+    bag_dir, out_dir = Path(bag_dir), Path(out_dir)
+    instants_ns, table, bag = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
+    if len(instants_ns) < 2 * CHUNK_SAMPLES:
+        raise UserError(f'{bag_dir}: only {len(instants_ns)} samples, too short to process')
+    t0_ns = int(instants_ns[0])
+    t_s = (instants_ns - t0_ns) * 1e-9
+    fs_hz = 1.0 / float(np.median(np.diff(t_s)))
+    variances = [bag.imu[imu_topic(s.name)].variance_mps2_sq for s in vehicle.sensors]
+    r_from_bag = float(np.mean(variances)) if all(variances) else None
+    odom = bag.odom
+    odom_t = (odom.stamp_ns - t0_ns) * 1e-9
+    max_speed = float(np.percentile(odom.speed_mps, 99)) if len(odom.speed_mps) else None
+    estimator = RoughnessEstimator(vehicle, params, fs_hz, r_mps2_sq=r_from_bag,
+                                   max_speed_mps=max_speed, keep_history=True)
+    estimator.push_odometry(odom_t, odom.distance_m, odom.speed_mps)
+    streamed = {rail: [] for rail in estimator.rails}
+    t_filter = time.perf_counter()
+    for start in range(0, len(t_s), CHUNK_SAMPLES):
+        stop = min(start + CHUNK_SAMPLES, len(t_s))
+        _collect(streamed, estimator.push_imu(t_s[start:stop], table[start:stop]))
+        if progress:
+            progress(stop / len(t_s))
+    _collect(streamed, estimator.finish())
+    filter_s = time.perf_counter() - t_filter
+    final = estimator.rebinned() if params.scale_calibration else {
+        rail: Bins(np.concatenate([b.chainage_m for b in parts]),
+                   np.concatenate([b.roughness_m for b in parts]))
+        for rail, parts in streamed.items()}
+    tmp = out_dir.with_name(out_dir.name + '.partial')
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    try:
+        grid = write_roughness_csv(tmp / 'roughness.csv', final, params.bin_m)
+        duration = float(t_s[-1] - t_s[0])
+        processing = time.perf_counter() - t_start    # read + estimate + write, not the extras
+        summary = {
+            'bag': str(bag_dir),
+            'vehicle': vehicle.name,
+            'samples': int(len(t_s)),
+            'sensors': len(vehicle.sensors),
+            'duration_s': round(duration, 3),
+            'sampling_rate_hz': round(fs_hz, 3),
+            'processing_s': round(processing, 3),
+            'filter_s': round(filter_s, 3),
+            'realtime_factor': round(duration / processing, 1),
+            'filter_realtime_factor': round(duration / filter_s, 1),
+            'model': params.model,
+            'model_states': int(estimator.ss.n_states),
+            'filter': params.filter,
+            'discretization': params.discretization,
+            'inputs': [vehicle.wheel_names()[w] for w in estimator.inputs],
+            'rails': sorted(estimator.rails),
+            'identifiable_band_m': [round(estimator.shortest_m, 4),
+                                    params.longest_wavelength_m],
+            'odometry_scale_error': estimator.scale_error,
+            'counters': vars(estimator.counters),
+            'measurement_variance_mps2_sq': estimator.covariances.r[0],
+            'params': params.to_dict(),
+        }
+        truth_dir = bag_dir / 'truth'
+        if (truth_dir / 'contact_roughness.csv').is_file():
+            truth = load_profile_csv(truth_dir / 'contact_roughness.csv')
+            summary['accuracy'] = compare(
+                grid, truth, estimator.shortest_m, params.longest_wavelength_m,
+                exclude=defect_mask(grid['chainage_m'], truth_dir / 'defects.csv'))
+        if figure:
+            from .figures import roughness_figure
+            roughness_figure(grid, tmp / 'roughness.png', summary,
+                             truth_dir if truth_dir.is_dir() else None)
+        summary['total_s'] = round(time.perf_counter() - t_start, 3)
+        with open(tmp / 'summary.json', 'w', encoding='utf-8') as stream:
+            json.dump(summary, stream, indent=2, default=float)
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        tmp.rename(out_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    skipped = estimator.counters.invalid_values
+    if skipped:
+        print(f'process: skipped {skipped} NaN/inf sensor values', file=sys.stderr)
+    return summary
+
+
+def _collect(streamed, bins: Dict[str, Bins]) -> None:
+    for rail, b in bins.items():
+        streamed[rail].append(b)
+
+
+def write_roughness_csv(path: Path, bins: Dict[str, Bins], bin_m: float) -> Dict:
+    """Write both rails on one uniform grid (empty cell where a rail has no value)."""
+    starts = [b.chainage_m[0] for b in bins.values() if len(b.chainage_m)]
+    stops = [b.chainage_m[-1] for b in bins.values() if len(b.chainage_m)]
+    if not starts:
+        raise UserError('no roughness could be estimated (is the train moving?)')
+    first = min(starts)
+    n = int(round((max(stops) - first) / bin_m)) + 1
+    grid = {'chainage_m': first + bin_m * np.arange(n)}
+    for rail in ('left', 'right'):
+        column = np.full(n, np.nan)
+        if rail in bins and len(bins[rail].chainage_m):
+            index = np.round((bins[rail].chainage_m - first) / bin_m).astype(int)
+            column[index] = bins[rail].roughness_m
+        grid[f'{rail}_m'] = column
+    text = io.StringIO()
+    np.savetxt(text, np.column_stack([grid['chainage_m'], grid['left_m'], grid['right_m']]),
+               fmt=['%.3f', '%.4e', '%.4e'], delimiter=',')
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write('chainage_m,left_m,right_m\n')
+        stream.write(text.getvalue().replace('nan', ''))     # empty cell: rail not estimated
+    return grid
