@@ -99,6 +99,7 @@ class RoughnessEstimator:
         self.fusers = {rail: RailFuser(ws, weights, params.bin_m, self.origin_m, self.taps)
                        for rail, ws in self.rails.items()}
         self.scale_error = 0.0
+        self.scale_history: List[tuple] = []     # (reference chainage m, estimate) per update
         self.calibrator = ScaleCalibrator(self.offsets, {w: 'left' if w % 2 == 0 else 'right'
                                                          for w in self.inputs}, params.bin_m)
         self._calib = {w: _GrowingGrid() for w in self.inputs}
@@ -245,6 +246,7 @@ class RoughnessEstimator:
         estimate = self.calibrator.update(profiles)
         if estimate is not None:
             self.scale_error = estimate
+            self.scale_history.append((float(x_raw_latest), float(estimate)))
         self._calib_done_m = trailing
         for grid in self._calib.values():
             grid.drop_before(lo - margin)

@@ -26,7 +26,11 @@ CHUNK_SAMPLES = 5000           # offline; the node pushes whatever arrived
 
 
 def load_inputs(bag_dir, vehicle: Vehicle, stamp_tolerance_s: float):
-    """Read the bag's sensor topics for ``vehicle``; returns instants (s), table, bag."""
+    """Read the bag's sensor topics for ``vehicle``.
+
+    Returns the sample instants (ns), the (n, n_sensors) table of readings (NaN where a sensor
+    has no valid sample), the bag's contents and the number of NaN/inf readings dropped.
+    """
     topics = [imu_topic(s.name) for s in vehicle.sensors]
     bag = read_bag(bag_dir, imu_topics=None)
     missing = [t for t in topics if t not in bag.imu]
@@ -39,10 +43,12 @@ def load_inputs(bag_dir, vehicle: Vehicle, stamp_tolerance_s: float):
     if bag.odom is None:
         raise UserError(f'{bag_dir}: no /odom (nav_msgs/msg/Odometry) topic in the bag')
     series = [bag.imu[t] for t in topics]
-    instants, table = group_samples([s.stamp_ns for s in series],
-                                    [s.accel_z_mps2 for s in series],
+    finite = [np.isfinite(s.accel_z_mps2) for s in series]
+    invalid = int(sum((~f).sum() for f in finite))
+    instants, table = group_samples([s.stamp_ns[f] for s, f in zip(series, finite)],
+                                    [s.accel_z_mps2[f] for s, f in zip(series, finite)],
                                     int(stamp_tolerance_s * 1e9))
-    return instants, table, bag
+    return instants, table, bag, invalid
 
 
 def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
@@ -51,7 +57,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     """Run the estimator over a bag and write the outputs; returns the summary."""
     t_start = time.perf_counter()
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
-    instants_ns, table, bag = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
+    instants_ns, table, bag, invalid = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
     if len(instants_ns) < 2 * CHUNK_SAMPLES:
         raise UserError(f'{bag_dir}: only {len(instants_ns)} samples, too short to process')
     t0_ns = int(instants_ns[0])
@@ -65,6 +71,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     estimator = RoughnessEstimator(vehicle, params, fs_hz, r_mps2_sq=r_from_bag,
                                    max_speed_mps=max_speed, keep_history=True)
     estimator.push_odometry(odom_t, odom.distance_m, odom.speed_mps)
+    estimator.counters.invalid_values += invalid
     streamed = {rail: [] for rail in estimator.rails}
     t_filter = time.perf_counter()
     for start in range(0, len(t_s), CHUNK_SAMPLES):
@@ -106,6 +113,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
             'identifiable_band_m': [round(estimator.shortest_m, 4),
                                     params.longest_wavelength_m],
             'odometry_scale_error': estimator.scale_error,
+            'odometry_scale_history': [[round(x, 2), s] for x, s in estimator.scale_history],
             'counters': vars(estimator.counters),
             'measurement_variance_mps2_sq': estimator.covariances.r[0],
             'params': params.to_dict(),

@@ -1,0 +1,79 @@
+"""The Dual Kalman Filter in isolation: a small system with a known input."""
+import numpy as np
+import pytest
+from scipy import signal
+
+from train_rough_ros.dkf import Covariances, DualKalmanFilter, SteadyStateDKF
+from train_rough_ros.model import StateSpace
+
+
+def _two_mass_system(fs_hz=1000.0):
+    """Two masses on springs, force on mass 1, accelerations of both measured (D != 0)."""
+    m1, m2, k1, k2, c1, c2 = 10.0, 5.0, 4e5, 2e5, 200.0, 100.0
+    M = np.diag([m1, m2])
+    K = np.array([[k1 + k2, -k2], [-k2, k2]])
+    C = np.array([[c1 + c2, -c2], [-c2, c2]])
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Minv @ K, -Minv @ C]])
+    B = np.vstack([np.zeros((2, 1)), Minv @ np.array([[1.0], [0.0]])])
+    Cout = np.hstack([-Minv @ K, -Minv @ C])
+    D = Minv @ np.array([[1.0], [0.0]])
+    Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, Cout, D), 1 / fs_hz, method='bilinear')
+    return StateSpace(Ad, Bd, Cd, Dd, ('x1', 'x2', 'v1', 'v2'), ('force',), ('a1', 'a2'),
+                      dt_s=1 / fs_hz, method='tustin')
+
+
+def _simulate(ss, n=20000, noise=0.01, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 1000.0
+    force = 50 * np.sin(2 * np.pi * 7 * t) + 20 * np.sin(2 * np.pi * 31 * t + 1.0)
+    _, y, _ = signal.dlsim((ss.A, ss.B, ss.C, ss.D, ss.dt_s), force[:, None])
+    return force, y + rng.normal(0, noise, y.shape)
+
+
+def test_known_input_is_recovered_by_both_filters():
+    ss = _two_mass_system()
+    force, y = _simulate(ss)
+    cov = Covariances(q_p=np.array([1.0]), q_x=1e-12, r=np.full(2, 1e-4))
+    steady = SteadyStateDKF(ss, cov).run(y)[:, 0]
+    varying = DualKalmanFilter(ss, cov, p0_var=1e4).run(y)[:, 0]
+    skip = 2000
+    sos = signal.butter(2, 1.0, 'highpass', fs=1000, output='sos')   # drop the random walk's drift
+    for estimate in (steady, varying):
+        est = signal.sosfiltfilt(sos, estimate)[skip:]
+        ref = signal.sosfiltfilt(sos, force)[skip:]
+        assert np.corrcoef(est, ref)[0, 1] > 0.995
+        assert est.std() == pytest.approx(ref.std(), rel=0.03)
+    # After convergence the time-varying gains equal the DARE gains: the same estimates, up to
+    # the input's unobservable constant (a steady force gives no acceleration), which keeps
+    # the difference of the two start-up transients.
+    difference = signal.sosfiltfilt(sos, steady - varying)[skip:-skip]
+    assert np.abs(difference).max() < 1e-3 * np.abs(force).max()
+
+
+def test_missing_outputs_use_the_others():
+    ss = _two_mass_system()
+    force, y = _simulate(ss, seed=1)
+    cov = Covariances(q_p=np.array([1.0]), q_x=1e-12, r=np.full(2, 1e-4))
+    holes = y.copy()
+    rng = np.random.default_rng(4)
+    holes[rng.random(len(y)) < 0.05, 1] = np.nan          # 5 % of sensor 2 missing
+    holes[5000:5003, :] = np.nan                          # three samples with nothing at all
+    full = SteadyStateDKF(ss, cov).run(y)[:, 0]
+    gappy = SteadyStateDKF(ss, cov).run(holes)[:, 0]
+    varying = DualKalmanFilter(ss, cov, p0_var=1e4).run(holes)[:, 0]
+    assert np.all(np.isfinite(gappy)) and np.all(np.isfinite(varying))
+    sos = signal.butter(2, 1.0, 'highpass', fs=1000, output='sos')
+    a, b = signal.sosfiltfilt(sos, gappy)[2000:], signal.sosfiltfilt(sos, full)[2000:]
+    assert np.corrcoef(a, b)[0, 1] > 0.99
+    difference = signal.sosfiltfilt(sos, gappy - varying)[6000:-2000]
+    assert np.abs(difference).max() < 0.05 * np.abs(force).max()
+
+
+def test_covariances_are_validated():
+    with pytest.raises(ValueError):
+        Covariances(q_p=np.array([-1.0]), q_x=0.0, r=np.array([1.0]))
+    with pytest.raises(ValueError):
+        Covariances(q_p=np.array([1.0]), q_x=float('nan'), r=np.array([1.0]))
+    with pytest.raises(ValueError):
+        Covariances(q_p=np.array([1.0]), q_x=0.0, r=np.array([0.0]))
