@@ -17,7 +17,6 @@ from train_rough_ros.process import process_bag
 from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario
 from train_rough_ros.sim.simulate import simulate
-from train_rough_ros.vehicle import load_vehicle
 
 from conftest import ROOT
 
@@ -166,8 +165,8 @@ def test_nan_samples_are_skipped_and_counted(runs, tmp_path):
     nan_bag = tmp_path / 'nan_bag'
     write_bag(nan_bag, topics)
     (nan_bag / 'truth').symlink_to(bag / 'truth')
-    result = _cli('process', str(nan_bag), '--vehicle', str(ROOT / 'config' / 'vehicles' /
-                                                         'manchester_coach.yaml'),
+    vehicle_file = ROOT / 'config' / 'vehicles' / 'manchester_coach.yaml'
+    result = _cli('process', str(nan_bag), '--vehicle', str(vehicle_file),
                   '--out', str(tmp_path / 'out'), '--quiet')
     assert result.returncode == 0, result.stderr
     assert 'skipped 50 NaN/inf sensor values' in result.stderr
