@@ -95,8 +95,8 @@ def test_cdr_layout_equals_rclpy_serialisation():
     odom.header.frame_id, odom.child_frame_id = 'map', 'axle_ref'
     odom.pose.pose.position.x, odom.twist.twist.linear.x = 12.5, 19.5
     decoded = cdr.decode_odometry([rclpy_serialization.serialize_message(odom)])
-    assert decoded['position'][0, 0] == 12.5 and decoded['linear'][0, 0] == 19.5
-    assert decoded['child'][0] == 'axle_ref'
+    assert decoded['distance_m'][0] == 12.5 and decoded['speed_mps'][0] == 19.5
+    assert decoded['child_frames'] == ['axle_ref'] and decoded['frames'] == ['map']
 
 
 def test_not_a_bag_is_a_user_error(tmp_path):

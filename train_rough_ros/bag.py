@@ -47,7 +47,7 @@ def write_bag(bag_dir, topics: Sequence[TopicData],
     mcap_path = bag_dir / f'{bag_dir.name}_0.mcap'
     store = _typestore()
     with open(mcap_path, 'wb') as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
+        writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=16 * 1024 * 1024)
         writer.start(profile='ros2', library='train_rough_ros')
         schemas, channels = {}, []
         for topic in topics:
@@ -283,10 +283,10 @@ def read_bag(bag_dir, imu_topics: Optional[Sequence[str]] = None,
             raise UserError(f'{bag_dir}: topic {topic} has no messages')
         data = _decode(cdr.decode_imu, raw[topic], bag_dir, topic)
         order = np.argsort(data['stamp_ns'], kind='stable')
-        variance = float(data['linear_acceleration_covariance'][0, 8])
+        variance = float(data['accel_variance'][0])
         imu[topic] = ImuSeries(topic=topic, stamp_ns=data['stamp_ns'][order],
-                               accel_z_mps2=data['linear_acceleration'][order, 2],
-                               frame_id=str(data['frame'][0]),
+                               accel_z_mps2=data['accel_z_mps2'][order],
+                               frame_id=data['frames'][0],
                                variance_mps2_sq=variance if variance > 0 else None)
     odom = None
     if odom_topic in types and odom_topic in raw:
@@ -296,8 +296,8 @@ def read_bag(bag_dir, imu_topics: Optional[Sequence[str]] = None,
         data = _decode(cdr.decode_odometry, raw[odom_topic], bag_dir, odom_topic)
         order = np.argsort(data['stamp_ns'], kind='stable')
         odom = OdomSeries(topic=odom_topic, stamp_ns=data['stamp_ns'][order],
-                          distance_m=data['position'][order, 0],
-                          speed_mps=data['linear'][order, 0])
+                          distance_m=data['distance_m'][order],
+                          speed_mps=data['speed_mps'][order])
     return BagContents(path=bag_dir, imu=imu, odom=odom, topic_types=types)
 
 

@@ -6,6 +6,7 @@ each primitive aligned to its size counted from the end of that header. With a f
 structured array: ~1 us per message instead of ~20 us through a generic serialiser. Layouts are
 checked against ``rclpy.serialization`` and ``rosbags`` in ``test/test_bag.py``.
 """
+from functools import lru_cache
 from typing import Dict
 
 import numpy as np
@@ -24,6 +25,7 @@ def _string_field(offset: int, text: bytes):
     return length_at, data_at, data_at + len(text) + 1
 
 
+@lru_cache(maxsize=256)
 def imu_dtype(frame_id: str) -> np.dtype:
     """Structured dtype of one CDR-encoded ``sensor_msgs/msg/Imu`` with this ``frame_id``."""
     frame = frame_id.encode()
@@ -40,6 +42,7 @@ def imu_dtype(frame_id: str) -> np.dtype:
                      'itemsize': 4 + doubles + 296})
 
 
+@lru_cache(maxsize=64)
 def odometry_dtype(frame_id: str, child_frame_id: str) -> np.dtype:
     """Structured dtype of one CDR-encoded ``nav_msgs/msg/Odometry``."""
     frame, child = frame_id.encode(), child_frame_id.encode()
@@ -109,21 +112,32 @@ def _read_string(raw: bytes, offset: int):
     return raw[length_at + 4:length_at + 4 + n - 1].decode(), length_at + 4 + n
 
 
-IMU_FIELDS = ('sec', 'nanosec', 'frame', 'linear_acceleration', 'linear_acceleration_covariance')
-ODOM_FIELDS = ('sec', 'nanosec', 'frame', 'child', 'position', 'linear')
+def decode_imu(messages) -> Dict[str, np.ndarray]:
+    """Decode CDR Imu messages (bytes, or :class:`MessageRefs`).
 
-
-def decode_imu(messages, fields=IMU_FIELDS) -> Dict[str, np.ndarray]:
-    """Decode CDR Imu messages (bytes, or uint8 blocks) into arrays of ``fields``."""
+    Returns ``stamp_ns`` (n,), ``accel_z_mps2`` (n,), ``accel_variance`` (n,)
+    (``linear_acceleration_covariance[8]``) and ``frames``, the distinct frame ids.
+    """
+    def fields(dtype):
+        return {'accel_z_mps2': dtype.fields['linear_acceleration'][1] + 16,
+                'accel_variance': dtype.fields['linear_acceleration_covariance'][1] + 64}
     return _decode(messages, lambda raw: imu_dtype(_read_string(raw, 12)[0]), fields)
 
 
-def decode_odometry(messages, fields=ODOM_FIELDS) -> Dict[str, np.ndarray]:
-    """Decode CDR Odometry messages into arrays of ``fields``."""
+def decode_odometry(messages) -> Dict[str, np.ndarray]:
+    """Decode CDR Odometry messages.
+
+    Returns ``stamp_ns``, ``distance_m`` (``pose.position.x``), ``speed_mps``
+    (``twist.linear.x``), ``frames`` and ``child_frames``.
+    """
     def dtype_of(raw):
         frame, end = _read_string(raw, 12)
         child, _ = _read_string(raw, end)
         return odometry_dtype(frame, child)
+
+    def fields(dtype):
+        return {'distance_m': dtype.fields['position'][1],
+                'speed_mps': dtype.fields['linear'][1]}
     return _decode(messages, dtype_of, fields)
 
 
@@ -155,11 +169,13 @@ class MessageRefs:
         return gather(self.buf, self.starts, self.size)
 
 
-def _decode(messages, dtype_of, fields) -> Dict[str, np.ndarray]:
+def _decode(messages, dtype_of, fields_of) -> Dict[str, np.ndarray]:
     """Decode messages: bytes, or :class:`MessageRefs` of equal-size messages in a chunk.
 
-    Only ``fields`` are extracted. A string field (frame ids) comes back as the list of its
-    distinct values, in order of appearance.
+    ``fields_of(dtype)`` names the float64 fields wanted and their byte offsets; they and the
+    stamp are gathered in one pass (24-40 bytes per message, not the whole message). The
+    frame ids of the first message of each group are returned as ``frames`` (and
+    ``child_frames``).
     """
     if not len(messages):
         raise ValueError('no messages')
@@ -172,7 +188,8 @@ def _decode(messages, dtype_of, fields) -> Dict[str, np.ndarray]:
         refs = [MessageRefs(np.frombuffer(b''.join(group), dtype=np.uint8),
                             np.arange(len(group)) * length, length)
                 for length, group in by_length.items()]
-    parts: Dict[str, list] = {name: [] for name in fields}
+    columns: Dict[str, list] = {}
+    frames, children = [], []
     for ref in refs:
         head = ref.first()
         if head[:4] != CDR_HEADER:
@@ -180,13 +197,20 @@ def _decode(messages, dtype_of, fields) -> Dict[str, np.ndarray]:
         dtype = dtype_of(head)
         if dtype.itemsize != ref.size:
             raise ValueError('message length does not match its layout')
-        for name in fields:
-            field_type, offset = dtype.fields[name][:2]
-            if field_type.kind == 'S':
-                parts[name].extend(v.decode() for v in np.unique(ref.field(offset, field_type)))
-            else:
-                parts[name].append(ref.field(offset, field_type))
-    out = {name: (list(dict.fromkeys(values)) if values and isinstance(values[0], str)
-                  else np.concatenate(values)) for name, values in parts.items()}
-    out['stamp_ns'] = out['sec'].astype(np.int64) * 1_000_000_000 + out['nanosec']
+        wanted = fields_of(dtype)
+        offsets = [4] + list(wanted.values())            # the stamp: sec, nanosec
+        picked = np.concatenate([np.arange(o, o + 8) for o in offsets])
+        raw = ref.buf[ref.starts[:, None] + picked].reshape(len(ref), len(offsets), 8)
+        stamps = raw[:, 0].copy().view('<u4')
+        columns.setdefault('stamp_ns', []).append(
+            stamps[:, 0].astype(np.int64) * 1_000_000_000 + stamps[:, 1])
+        for k, name in enumerate(wanted, start=1):
+            columns.setdefault(name, []).append(raw[:, k].copy().view('<f8')[:, 0])
+        frames.append(_read_string(head, 12)[0])
+        if 'child' in dtype.names:
+            children.append(_read_string(head, _read_string(head, 12)[1])[0])
+    out = {name: np.concatenate(parts) for name, parts in columns.items()}
+    out['frames'] = list(dict.fromkeys(frames))
+    if children:
+        out['child_frames'] = list(dict.fromkeys(children))
     return out

@@ -76,6 +76,27 @@ def format_process_summary(summary, out_dir) -> str:
     return '\n'.join(lines)
 
 
+def _cmd_tune(args) -> int:
+    import json
+    from pathlib import Path
+    from .progress import Progress
+    from .tune import l_curve, l_curve_figure
+    from .vehicle import load_vehicle
+    vehicle = load_vehicle(args.vehicle)
+    params = _load_params(args.params)
+    result = l_curve(args.bag, vehicle, params,
+                     progress=Progress('tune', enabled=not args.quiet))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'lcurve.json').write_text(json.dumps(result, indent=2))
+    l_curve_figure(result, out / 'lcurve.png')
+    print(f"L-curve over Q_p = {result['q_p_m2'][0]:.0e} .. {result['q_p_m2'][-1]:.0e} m^2: "
+          f"corner {result['corner_q_p_m2']:.1e}, proposed q_p_m2: "
+          f"{result['proposed_q_p_m2']:.1e} (plateau reached); "
+          f'figure {out / "lcurve.png"}')
+    return 0
+
+
 def _report_contact(result) -> None:
     fraction = result.contact_loss_fraction
     if fraction > 0:
@@ -98,6 +119,11 @@ def _cmd_demo(args) -> int:
     else:
         print(f'\ntrain-rough demo: simulating the default scenario into {bag}')
         _cmd_simulate(argparse.Namespace(scenario='default', out=str(bag), quiet=False))
+    out = Path(args.out) / 'processed'
+    print(f'\ntrain-rough demo: processing {bag} into {out}')
+    _cmd_process(argparse.Namespace(bag=str(bag), vehicle=str(vehicle_path), out=str(out),
+                                    params=None, quiet=False))
+    print(f'\ntrain-rough demo: look at {out / "roughness.png"}')
     return 0
 
 
@@ -128,6 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_process)
+
+    p = sub.add_parser('tune', help='propose the input noise Q_p from the L-curve')
+    p.add_argument('bag', help='rosbag2 directory')
+    p.add_argument('--vehicle', required=True, help='vehicle YAML file')
+    p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
+    p.add_argument('--out', default='tune_out', help='folder for lcurve.png and lcurve.json')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

@@ -187,6 +187,17 @@ class SteadyStateDKF:
         """Forget the state (after a gap in the data)."""
         self.z[:] = 0.0
 
+    def run_with_residuals(self, Y: np.ndarray):
+        """Filter complete ``Y``; returns the inputs and the a posteriori output residuals.
+
+        ``e_k = y_k - C x_k - D p_k`` (n, n_out), for the L-curve of :mod:`tune`.
+        """
+        Y = np.asarray(Y, dtype=float)
+        z_all = np.empty((len(Y), self.n + self.m))
+        self.z = _lti_run(self.F, np.ascontiguousarray(Y @ self.H.T), self.z, 0, z_all)
+        p = z_all[:, self.n:]
+        return p, Y - z_all[:, :self.n] @ self.ss.C.T - p @ self.ss.D.T
+
     def run(self, Y: np.ndarray) -> np.ndarray:
         """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in)."""
         Y = np.asarray(Y, dtype=float)

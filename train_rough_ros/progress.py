@@ -28,7 +28,7 @@ class Progress:
             self.stream.flush()
         elif int(10 * fraction) > self._last_decile:
             self._last_decile = int(10 * fraction)
-            self.stream.write(f'{self.label}: {100 * fraction:3.0f} % ({elapsed:.1f} s)\n')
+            self.stream.write(f'{self.label}: {int(100 * fraction):3d} % ({elapsed:.1f} s)\n')
             self.stream.flush()
         if fraction >= 1.0:
             self.close()
