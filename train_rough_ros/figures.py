@@ -62,9 +62,10 @@ def roughness_figure(grid: Dict[str, np.ndarray], path: Path, summary: Dict,
             ax.axvline(d['chainage_m'], color='k', lw=0.5, ls=':')
             ax.annotate(d['kind'], (d['chainage_m'], 1), xycoords=('data', 'axes fraction'),
                         fontsize=7, ha='center', va='bottom')
-        for d in detected or []:
-            if d['rail'] == rail:
-                ax.plot(d['chainage_m'], -d['depth_m'] * 1e6, 'kv', ms=5)
+        found = [d for d in detected or [] if d['rail'] == rail]
+        if found:
+            ax.plot([d['chainage_m'] for d in found], [-d['depth_m'] * 1e6 for d in found],
+                    'kv', ms=6, mfc='gold', label='detected defect')
         ax.set_title(f'{rail} rail: roughness, band {format_wavelength(shortest)} to '
                      f'{longest:g} m', fontsize=10)
         ax.set_xlabel('chainage (m)')
@@ -105,6 +106,30 @@ def roughness_figure(grid: Dict[str, np.ndarray], path: Path, summary: Dict,
         ax.set_title(title, fontsize=10)
         ax.legend(fontsize=7)
     fig.suptitle(f"{summary.get('vehicle', '')}: {summary.get('bag', '')}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def sections_figure(starts: Dict, levels: Dict, bands: np.ndarray, path: Path) -> Path:
+    """Heat map, section x band, of the level above the ISO 3095 limit (dB), per rail."""
+    rails = sorted(levels)
+    limit = iso3095_level_db(bands)
+    fig, axes = plt.subplots(len(rails), 1, figsize=(10, 2.2 + 2.2 * len(rails)), squeeze=False)
+    for ax, rail in zip(axes[:, 0], rails):
+        excess = (levels[rail] - limit[None, :]).T
+        image = ax.imshow(excess, aspect='auto', origin='lower', cmap='RdYlGn_r', vmin=-15,
+                          vmax=15, extent=(starts[rail][0], starts[rail][-1] + (
+                              starts[rail][1] - starts[rail][0] if len(starts[rail]) > 1 else 100),
+                              -0.5, len(bands) - 0.5))
+        ax.set_yticks(range(len(bands)))
+        ax.set_yticklabels([format_wavelength(b) for b in bands], fontsize=7)
+        ax.set_ylabel('wavelength')
+        ax.set_title(f'{rail} rail: 1/3-octave level minus the ISO 3095 limit per section '
+                     '(red: rougher than the limit)', fontsize=10)
+        fig.colorbar(image, ax=ax, label='dB')
+    axes[-1, 0].set_xlabel('chainage (m)')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

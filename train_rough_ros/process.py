@@ -4,6 +4,7 @@ Writes ``roughness.csv``, ``summary.json`` and ``roughness.png`` into ``OUT_DIR`
 temporary folder first and moved in place at the end, so a failed run leaves no output that
 looks complete).
 """
+from dataclasses import asdict
 import io
 import json
 from pathlib import Path
@@ -17,9 +18,12 @@ import numpy as np
 from .bag import imu_topic, read_bag
 from .errors import UserError
 from .estimator import Bins, RoughnessEstimator
-from .evaluate import compare, defect_mask, load_profile_csv
+from .defects import (defect_scores, defect_zones, DetectorParams, detect,
+                      read_truth_defects, write_defects_csv)
+from .evaluate import compare, evaluation_bands, load_profile_csv
 from .params import EstimatorParams
 from .preprocess import group_samples
+from .spectra import format_wavelength, iso3095_level_db, section_levels_db
 from .vehicle import Vehicle
 
 CHUNK_SAMPLES = 5000           # offline; the node pushes whatever arrived
@@ -53,8 +57,10 @@ def load_inputs(bag_dir, vehicle: Vehicle, stamp_tolerance_s: float):
 
 def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                 progress: Optional[Callable[[float], None]] = None,
-                figure: bool = True) -> Dict:
+                figure: bool = True, detector_params: Optional[DetectorParams] = None,
+                section_m: float = 100.0) -> Dict:
     """Run the estimator over a bag and write the outputs; returns the summary."""
+    detector_params = detector_params or DetectorParams()
     t_start = time.perf_counter()
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
     instants_ns, table, bag, invalid = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
@@ -91,8 +97,14 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     tmp.mkdir(parents=True)
     try:
         grid = write_roughness_csv(tmp / 'roughness.csv', final, params.bin_m)
+        defects = []
+        for rail in estimator.rails:
+            defects += detect(grid['chainage_m'], grid[f'{rail}_m'], rail, estimator.taps,
+                              detector_params)
+        defects.sort(key=lambda d: d.chainage_m)
+        write_defects_csv(tmp / 'defects.csv', defects)
         duration = float(t_s[-1] - t_s[0])
-        processing = time.perf_counter() - t_start    # read + estimate + write, not the extras
+        processing = time.perf_counter() - t_start    # read, estimate, detect, write
         summary = {
             'bag': str(bag_dir),
             'vehicle': vehicle.name,
@@ -117,17 +129,36 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
             'counters': vars(estimator.counters),
             'measurement_variance_mps2_sq': estimator.covariances.r[0],
             'params': params.to_dict(),
+            'defects_found': len(defects),
+            'detector': asdict(detector_params),
         }
+        bridge = defect_zones(grid['chainage_m'], defects)
+        bands = evaluation_bands(estimator.shortest_m)
+        starts, levels = {}, {}
+        for rail in estimator.rails:
+            starts[rail], levels[rail] = section_levels_db(
+                grid['chainage_m'], grid[f'{rail}_m'], section_m, bands, bridge)
+        write_sections_csv(tmp / 'sections.csv', starts, levels, bands)
+        with np.errstate(invalid='ignore'):
+            exceeding = {rail: int(np.sum(np.any(levels[rail] > iso3095_level_db(bands), axis=1)))
+                         for rail in levels}
+        summary['sections'] = {'section_m': section_m, 'bands_m': [float(b) for b in bands],
+                               'sections_exceeding_iso3095': exceeding}
         truth_dir = bag_dir / 'truth'
         if (truth_dir / 'contact_roughness.csv').is_file():
             truth = load_profile_csv(truth_dir / 'contact_roughness.csv')
-            summary['accuracy'] = compare(
-                grid, truth, estimator.shortest_m, params.longest_wavelength_m,
-                exclude=defect_mask(grid['chainage_m'], truth_dir / 'defects.csv'))
+            summary['accuracy'] = compare(grid, truth, estimator.shortest_m,
+                                          params.longest_wavelength_m, exclude=bridge)
+            true_defects = read_truth_defects(truth_dir / 'defects.csv')
+            summary['defect_accuracy'] = defect_scores(
+                defects, true_defects, float(grid['chainage_m'][-1] - grid['chainage_m'][0]),
+                min_squat_length_m=2 * max_speed / fs_hz if max_speed else 0.0)
         if figure:
-            from .figures import roughness_figure
+            from .figures import roughness_figure, sections_figure
             roughness_figure(grid, tmp / 'roughness.png', summary,
-                             truth_dir if truth_dir.is_dir() else None)
+                             truth_dir if truth_dir.is_dir() else None,
+                             detected=[asdict(d) for d in defects])
+            sections_figure(starts, levels, bands, tmp / 'sections.png')
         summary['total_s'] = round(time.perf_counter() - t_start, 3)
         with open(tmp / 'summary.json', 'w', encoding='utf-8') as stream:
             json.dump(summary, stream, indent=2, default=float)
@@ -169,3 +200,17 @@ def write_roughness_csv(path: Path, bins: Dict[str, Bins], bin_m: float) -> Dict
         stream.write('chainage_m,left_m,right_m\n')
         stream.write(text.getvalue().replace('nan', ''))     # empty cell: rail not estimated
     return grid
+
+
+def write_sections_csv(path: Path, starts: Dict, levels: Dict, bands: np.ndarray) -> None:
+    """Section levels: ``section_start_m,rail,L_<band>...,max_excess_db`` (dB re 1 um)."""
+    limit = iso3095_level_db(bands)
+    names = [f"L_{format_wavelength(b).replace(' ', '')}_db" for b in bands]
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write(','.join(['section_start_m', 'rail'] + names + ['max_excess_db']) + '\n')
+        for rail in sorted(levels):
+            for x0, row in zip(starts[rail], levels[rail]):
+                cells = ['' if not np.isfinite(v) else f'{v:.2f}' for v in row]
+                excess = np.nanmax(row - limit) if np.any(np.isfinite(row)) else np.nan
+                tail = '' if not np.isfinite(excess) else f'{excess:.2f}'
+                stream.write(','.join([f'{x0:.1f}', rail] + cells + [tail]) + '\n')

@@ -95,3 +95,29 @@ def format_wavelength(wavelength_m: float) -> str:
                80, 100, 125, 160, 200, 250, 315]
     best = min(nominal, key=lambda v: abs(np.log(v / cm)))
     return f'{best / 100:g} m' if best >= 100 else f'{best:g} cm'
+
+
+def section_levels_db(chainage_m: np.ndarray, profile_m: np.ndarray, section_m: float,
+                      centres_m: np.ndarray, bridge: np.ndarray = None):
+    """EN 15610-style levels per track section: ``L_r`` per 1/3-octave band for each section.
+
+    ``profile_m`` (n,) on a uniform grid; sections of ``section_m`` start at multiples of it.
+    ``bridge`` (n,) marks bins to exclude (isolated defects), set to zero before the
+    analysis as EN 15610 asks. Returns the section starts (k,) and levels (k, n_bands); a
+    section with less than 90 % of its bins known is NaN.
+    """
+    dx = float(np.median(np.diff(chainage_m)))
+    values = np.where(np.isfinite(profile_m), profile_m, np.nan)
+    if bridge is not None:
+        values = np.where(bridge & np.isfinite(values), 0.0, values)
+    first = np.floor(chainage_m[0] / section_m) * section_m
+    starts = np.arange(first, chainage_m[-1], section_m)
+    levels = np.full((len(starts), len(centres_m)), np.nan)
+    for k, x0 in enumerate(starts):
+        inside = (chainage_m >= x0) & (chainage_m < x0 + section_m)
+        segment = values[inside]
+        if inside.sum() * dx < 0.9 * section_m or np.isnan(segment).mean() > 0.1:
+            continue
+        segment = np.where(np.isnan(segment), 0.0, segment)
+        levels[k] = third_octave_levels_db(segment, dx, centres_m)
+    return starts, levels

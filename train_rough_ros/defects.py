@@ -1,0 +1,348 @@
+"""Isolated defects (welded joints, squats) on the fused, band-limited roughness of a rail.
+
+Matched filtering, in two paths. For each template length ``L`` (a cos^2 dip,
+``-cos^2(pi xi / L)``, passed through the profile's own band-pass) the least-squares
+amplitude of the template at every bin is ``a_L(x) = <r, t_L>(x) / <t_L, t_L>`` (m; positive
+for a dip) and its significance ``z_L(x) = |a_L(x)| / sigma_L``, ``sigma_L`` being a robust (MAD)
+spread of ``a_L`` over the trailing ``background_m`` of track.
+
+* welds (long, smooth; ``L >= weld_min_length_m``), threshold ``weld_threshold_sigma``;
+* squats and other short impacts (``L <= squat_max_length_m``), threshold
+  ``squat_threshold_sigma``.
+
+Both detect on the profile's slope (first difference, for profile and templates alike): the
+random roughness falls steeply toward short wavelengths, so the slope whitens it. On the
+``many_defects`` scenario this lifts the welds' significance from 2-9 to 3-23 at an unchanged
+background maximum (4.4 over 2 km of rail), and the squats' from ~7 to 20-40. Depth and
+length come from the same templates on the profile itself.
+
+A defect is declared where a path's ``max_L z_L`` exceeds its threshold, the amplitude on the
+profile exceeds ``min_depth_m`` and ``z / threshold`` is the largest within ``exclusion_m``
+(over both paths); the best template gives length and depth. The detector is causal: a bin's
+decision needs the profile up to the longest template's half-length plus ``exclusion_m``
+ahead (:attr:`DefectDetector.delay_m`) and only the past for the background, so the live node
+and offline processing, fed the same bins, find the same defects. Kinds: ``squat`` (short
+path, a dip), ``weld`` (long path, a dip or a peak), else ``unknown``.
+"""
+from dataclasses import dataclass
+from typing import List, Optional, Sequence
+
+import numpy as np
+from scipy import signal
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Detector settings (units in the names)."""
+
+    template_lengths_m: Sequence[float] = (0.04, 0.06, 0.1, 0.2, 0.3, 0.45, 0.65, 0.9)
+    weld_threshold_sigma: float = 5.2
+    squat_threshold_sigma: float = 15.0
+    min_depth_m: float = 0.05e-3
+    background_m: float = 30.0
+    min_background_m: float = 30.0   # no decision before this much track has been seen
+    exclusion_m: float = 3.0
+    squat_max_length_m: float = 0.1
+    weld_min_length_m: float = 0.2
+    severe_depth_m: float = 0.5e-3
+    block_m: float = 5.0             # the background spread is updated every block
+
+
+@dataclass
+class Defect:
+    """One detection: chainage (m), rail, kind, depth (m, positive), length (m), score."""
+
+    chainage_m: float
+    rail: str
+    kind: str
+    depth_m: float
+    length_m: float
+    score: float
+    sigma: float = 0.0             # significance z (multiples of the background spread)
+    peak: bool = False
+    severe: bool = False           # depth >= severe_depth_m: an error, not a warning
+
+
+_SLOPE = np.array([0.5, 0.0, -0.5])      # central difference (per bin)
+
+
+def _template(length: float, bin_m: float, taps: np.ndarray, slope: bool) -> np.ndarray:
+    half = int(np.ceil(length / (2 * bin_m)))
+    xi = np.arange(-half, half + 1) * bin_m / length
+    dip = -np.where(np.abs(xi) < 0.5, np.cos(np.pi * xi) ** 2, 0.0)
+    shaped = np.convolve(dip, taps, mode='full')              # the profile's band-pass too
+    if slope:
+        shaped = np.convolve(shaped, _SLOPE, mode='full')
+    # The band-pass's far tails carry nothing (-60 dB): trim them, symmetrically, to keep
+    # the detector's delay short.
+    keep = np.flatnonzero(np.abs(shaped) > 2e-3 * np.abs(shaped).max())
+    cut = min(keep[0], len(shaped) - 1 - keep[-1])
+    shaped = shaped[cut:len(shaped) - cut]
+    return shaped / np.dot(shaped, shaped)                    # a = <r, t> / <t, t>
+
+
+class _Path:
+    """Matched filters of one path: amplitudes and their trailing robust spread."""
+
+    def __init__(self, lengths, bin_m, taps, slope, params: DetectorParams,
+                 spread: bool = True):
+        self.lengths = list(lengths)
+        self.slope = slope
+        self.spread = spread              # False: amplitudes only (no significance needed)
+        self.kernels = [_template(L, bin_m, taps, slope) for L in self.lengths]
+        self.half = max(len(k) for k in self.kernels) // 2
+        self.block = int(round(params.block_m / bin_m))
+        self.background = int(round(params.background_m / bin_m))
+        self.min_background = int(round(params.min_background_m / bin_m))
+        self.amplitude = np.zeros((len(self.kernels), 0))
+        self.sigma = np.zeros((len(self.kernels), 0))
+
+    def extend(self, segment: np.ndarray, pad: int, count: int) -> None:
+        """Amplitudes of ``count`` new bins; ``segment`` holds them with ``pad`` either side."""
+        new = [signal.oaconvolve(segment, k[::-1], mode='same')[pad:pad + count]
+               for k in self.kernels]
+        start = self.amplitude.shape[1]
+        self.amplitude = np.concatenate([self.amplitude, np.array(new)], axis=1)
+        if not self.spread:
+            return
+        sigma = np.empty((len(self.kernels), count))
+        for j in range(start, start + count, self.block):
+            stop = min(j + self.block, start + count)
+            lo = max(0, j - self.background)
+            if j - lo < self.min_background:
+                spread = np.full(len(self.kernels), np.inf)   # too little background yet
+            else:
+                # Neighbouring bins are strongly correlated: every 4th is as good and 4x cheaper.
+                history = self.amplitude[:, lo:j:4]
+                centred = history - np.median(history, axis=1, keepdims=True)
+                spread = 1.4826 * np.median(np.abs(centred), axis=1)
+            sigma[:, j - start:stop - start] = spread[:, None]
+        self.sigma = np.concatenate([self.sigma, sigma], axis=1)
+
+    def energy(self, i: int) -> np.ndarray:
+        """Energy each template explains at bin ``i``: ``<r, t>^2 / <t, t> = a^2 <t, t>``."""
+        return self.amplitude[:, i] ** 2 / np.array([np.dot(k, k) for k in self.kernels])
+
+    def z(self, lo: int, hi: int):
+        """Best significance and its template index for bins ``lo .. hi-1``."""
+        with np.errstate(divide='ignore', invalid='ignore'):
+            z = np.abs(self.amplitude[:, lo:hi]) / self.sigma[:, lo:hi]
+        z = np.where(np.isfinite(z), z, 0.0)
+        return z.max(axis=0), z.argmax(axis=0)
+
+
+class DefectDetector:
+    """Streaming two-path matched-filter detector for one rail; feed it finished bins."""
+
+    def __init__(self, rail: str, bin_m: float, taps: np.ndarray,
+                 params: Optional[DetectorParams] = None):
+        self.rail, self.bin_m = rail, bin_m
+        p = self.params = params or DetectorParams()
+        lengths = list(p.template_lengths_m)
+        long = [L for L in lengths if L >= p.weld_min_length_m]
+        short = [L for L in lengths if L <= p.squat_max_length_m]
+        self.weld = _Path(long, bin_m, taps, True, p)
+        self.weld_depth = _Path(long, bin_m, taps, False, p)
+        self.squat = _Path(short, bin_m, taps, True, p)
+        self.depth = _Path(short, bin_m, taps, False, p, spread=False)
+        self.paths = (self.weld, self.weld_depth, self.squat, self.depth)
+        self.half = max(path.half for path in self.paths) + 1
+        self.exclusion = int(round(p.exclusion_m / bin_m))
+        self.x0: Optional[float] = None          # chainage of buffer index 0
+        self.profile = np.zeros(0)
+        self.ratio_weld = np.zeros(0)            # z / threshold of each path, per bin
+        self.ratio_squat = np.zeros(0)
+        self.decided = 0
+        self.last_detection = -10 ** 9
+
+    @property
+    def delay_m(self) -> float:
+        """How far behind the newest bin decisions are made (m)."""
+        return (self.half + self.exclusion) * self.bin_m
+
+    def push(self, chainage_m: np.ndarray, roughness_m: np.ndarray) -> List[Defect]:
+        """Add finished bins (uniform grid, increasing); return the defects now decided."""
+        if not len(chainage_m):
+            return []
+        if self.x0 is None:
+            self.x0 = float(chainage_m[0])
+        values = np.where(np.isfinite(roughness_m), roughness_m, 0.0)
+        self.profile = np.concatenate([self.profile, values])
+        return self._decide(final=False)
+
+    def flush(self) -> List[Defect]:
+        """End of the data: decide the remaining bins (the profile ends there)."""
+        return self._decide(final=True)
+
+    def _decide(self, final: bool) -> List[Defect]:
+        n = len(self.profile)
+        complete = n if final else n - self.half
+        start = len(self.ratio_weld)
+        if complete > start:
+            h = self.half
+            lo, hi = max(start - h, 0), min(complete + h, n)
+            segment = np.concatenate([np.zeros(h - (start - lo)), self.profile[lo:hi],
+                                      np.zeros(complete + h - hi)])
+            slope = np.convolve(segment, _SLOPE, mode='same')
+            count = complete - start
+            self.weld.extend(slope, h, count)
+            self.weld_depth.extend(segment, h, count)
+            self.squat.extend(slope, h, count)
+            self.depth.extend(segment, h, count)
+            p = self.params
+            weld = np.maximum(self.weld.z(start, complete)[0],
+                              self.weld_depth.z(start, complete)[0]) / p.weld_threshold_sigma
+            squat = self.squat.z(start, complete)[0] / p.squat_threshold_sigma
+            self.ratio_weld = np.concatenate([self.ratio_weld, weld])
+            self.ratio_squat = np.concatenate([self.ratio_squat, squat])
+        last = len(self.ratio_weld) if final else len(self.ratio_weld) - self.exclusion
+        found = []
+        span = slice(self.decided, max(self.decided, last))
+        candidates = np.flatnonzero((self.ratio_squat[span] >= 1.0)
+                                    | (self.ratio_weld[span] >= 1.0)) + self.decided
+        for i in candidates:
+            if i - self.last_detection <= self.exclusion:
+                continue
+            lo, hi = max(0, i - self.exclusion), i + self.exclusion + 1
+            squat_here = self.ratio_squat[lo:hi].max() >= 1.0
+            if squat_here:   # the long templates respond to an impact too: the squat wins
+                if self.ratio_squat[i] < self.ratio_squat[lo:hi].max():
+                    continue
+                defect = self._squat(i)
+            elif self.ratio_weld[i] >= 1.0 and self.ratio_weld[i] >= self.ratio_weld[lo:hi].max():
+                defect = self._weld(i)
+            else:
+                continue
+            if defect is not None:
+                self.last_detection = i
+                found.append(defect)
+        self.decided = max(self.decided, last)
+        return found
+
+    def _weld(self, i: int) -> Optional[Defect]:
+        p = self.params
+        with np.errstate(divide='ignore', invalid='ignore'):
+            z_slope = np.abs(self.weld.amplitude[:, i]) / self.weld.sigma[:, i]
+            z_all = np.maximum(z_slope, np.abs(self.weld_depth.amplitude[:, i])
+                               / self.weld_depth.sigma[:, i])
+        # All long templates fit a weld about equally well (z is flat in L); the length is
+        # the one that explains most energy among those close to the best z.
+        energy = np.where(z_all >= 0.8 * z_all.max(), self.weld_depth.energy(i), -1.0)
+        k = int(np.argmax(energy))
+        amplitude = float(self.weld_depth.amplitude[k, i])
+        if abs(amplitude) < p.min_depth_m:
+            return None
+        return self._make(i, 'weld', amplitude, self.weld.lengths[k], float(z_all.max()),
+                          p.weld_threshold_sigma)
+
+    def _squat(self, i: int) -> Defect:
+        p = self.params
+        z, k = self.squat.z(i, i + 1)
+        # The impact's ringing follows the squat: place and size it by the deepest dip the
+        # short templates fit in the 0.2 m up to the detection.
+        back = int(round(0.2 / self.bin_m))
+        window = self.depth.amplitude[:, max(0, i - back):i + 2]
+        kk, j = np.unravel_index(int(np.argmax(window)), window.shape)
+        amplitude = float(window[kk, j])
+        if amplitude >= p.min_depth_m:
+            return self._make(max(0, i - back) + int(j), 'squat', amplitude,
+                              self.squat.lengths[k[0]], float(z[0]), p.squat_threshold_sigma)
+        return self._make(i, 'unknown', float(self.depth.amplitude[k[0], i]),
+                          self.squat.lengths[k[0]], float(z[0]), p.squat_threshold_sigma)
+
+    def _make(self, i: int, kind: str, amplitude: float, length: float, z: float,
+              threshold: float) -> Defect:
+        return Defect(chainage_m=float(self.x0 + i * self.bin_m), rail=self.rail, kind=kind,
+                      depth_m=abs(amplitude), length_m=float(length),
+                      score=float(min(1.0, 0.5 * z / threshold)), sigma=z,
+                      peak=amplitude < 0, severe=abs(amplitude) >= self.params.severe_depth_m)
+
+
+def detect(chainage_m: np.ndarray, roughness_m: np.ndarray, rail: str, taps: np.ndarray,
+           params: Optional[DetectorParams] = None) -> List[Defect]:
+    """Offline detection on a whole profile: the streaming detector fed in one piece."""
+    bin_m = float(np.median(np.diff(chainage_m)))
+    detector = DefectDetector(rail, bin_m, taps, params)
+    return detector.push(chainage_m, roughness_m) + detector.flush()
+
+
+def match(detections: Sequence[Defect], truth: Sequence[dict], tolerance_m: float = 1.0):
+    """Pair detections with true defects (same rail, nearest within ``tolerance_m``).
+
+    Returns ``(pairs, false_alarms, missed)`` with ``pairs`` as (truth, detection) tuples.
+    """
+    pairs, used = [], set()
+    for t in truth:
+        candidates = [(abs(d.chainage_m - t['chainage_m']), i) for i, d in enumerate(detections)
+                      if d.rail == t['rail'] and i not in used
+                      and abs(d.chainage_m - t['chainage_m']) <= tolerance_m]
+        if candidates:
+            _, i = min(candidates)
+            used.add(i)
+            pairs.append((t, detections[i]))
+    false_alarms = [d for i, d in enumerate(detections) if i not in used]
+    missed = [t for t in truth if all(t is not p[0] for p in pairs)]
+    return pairs, false_alarms, missed
+
+
+def defect_zones(chainage_m: np.ndarray, defects: Sequence[Defect],
+                 half_width_m: float = 1.0) -> np.ndarray:
+    """Mark bins within ``max(half_width_m, length)`` of a detected defect (to bridge them)."""
+    mask = np.zeros(len(chainage_m), dtype=bool)
+    for d in defects:
+        mask |= np.abs(chainage_m - d.chainage_m) <= max(half_width_m, d.length_m)
+    return mask
+
+
+def write_defects_csv(path, defects: Sequence[Defect]) -> None:
+    """``chainage_m,rail,kind,depth_m,length_m,score`` per detection."""
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write('chainage_m,rail,kind,depth_m,length_m,score\n')
+        for d in defects:
+            stream.write(f'{d.chainage_m:.3f},{d.rail},{d.kind},{d.depth_m:.4e},'
+                         f'{d.length_m:.3f},{d.score:.3f}\n')
+
+
+def read_truth_defects(path) -> List[dict]:
+    """Read a simulated bag's ``truth/defects.csv``."""
+    rows = []
+    with open(path, encoding='utf-8') as stream:
+        header = stream.readline().strip().split(',')
+        for line in stream:
+            if line.strip():
+                row = dict(zip(header, line.strip().split(',')))
+                for key in ('chainage_m', 'depth_m', 'length_m'):
+                    row[key] = float(row[key])
+                rows.append(row)
+    return rows
+
+
+def defect_scores(detections: Sequence[Defect], truth: Sequence[dict], length_m: float,
+                  min_squat_length_m: float = 0.0, tolerance_m: float = 1.0) -> dict:
+    """Recall per kind, false alarms per km, location and weld-depth errors vs the truth.
+
+    Squats no longer than ``min_squat_length_m`` (``2 v / fs``: shorter than one sample of
+    travel each way) are reported but not counted in the squat recall.
+    """
+    pairs, false_alarms, missed = match(detections, truth, tolerance_m)
+    found = {id(t) for t, _ in pairs}
+
+    def recall(items):
+        return (sum(id(t) in found for t in items) / len(items)) if items else None
+    welds = [t for t in truth if t['kind'] == 'weld']
+    squats = [t for t in truth if t['kind'] == 'squat' and t['length_m'] > min_squat_length_m]
+    weld_depth = [d.depth_m / t['depth_m'] - 1 for t, d in pairs if t['kind'] == 'weld']
+    return {
+        'true_defects': len(truth), 'detections': len(detections), 'matched': len(pairs),
+        'weld_recall': recall(welds), 'squat_recall': recall(squats),
+        'squats_counted': len(squats), 'min_squat_length_m': min_squat_length_m,
+        'false_alarms': len(false_alarms),
+        'false_alarms_per_km': len(false_alarms) / max(length_m, 1.0) * 1000.0,
+        'mean_location_error_m': float(np.mean([abs(d.chainage_m - t['chainage_m'])
+                                                for t, d in pairs])) if pairs else None,
+        'weld_depth_errors': [round(e, 3) for e in weld_depth],
+        'max_abs_weld_depth_error': float(np.max(np.abs(weld_depth))) if weld_depth else None,
+        'missed': [{k: t[k] for k in ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m')}
+                   for t in missed],
+        'kinds_correct': sum(t['kind'] == d.kind for t, d in pairs),
+    }
