@@ -1,13 +1,18 @@
-"""Shared fixtures: the default vehicle files and their models."""
+"""Shared fixtures: the default vehicle files, their models, simulated runs."""
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from train_rough_ros import model as mdl
+from train_rough_ros.sim.output import write_simulation
+from train_rough_ros.sim.scenario import load_scenario
+from train_rough_ros.sim.simulate import simulate
 from train_rough_ros.vehicle import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLES = ROOT / 'config' / 'vehicles'
+LENGTH_M = 500.0      # shortened scenarios for the quick end-to-end tests
 
 
 @pytest.fixture(scope='session')
@@ -26,3 +31,23 @@ def full(coach):
 def reduced(full):
     """Build its substructure-reduced model."""
     return mdl.reduced_model(full)
+
+
+@pytest.fixture(scope='session')
+def runs(tmp_path_factory):
+    """Simulate each scenario once per session; returns a getter of (bag, vehicle)."""
+    cache = {}
+
+    def get(name, length_m=LENGTH_M, **changes):
+        key = (name, length_m, tuple(sorted(changes.items())))
+        if key not in cache:
+            scenario = load_scenario(name)
+            scenario = replace(scenario, length_m=length_m,
+                               defects=tuple(d for d in scenario.defects
+                                             if d.chainage_m < length_m - 30), **changes)
+            result = simulate(scenario)
+            bag = tmp_path_factory.mktemp(name) / 'bag'
+            write_simulation(result, bag)
+            cache[key] = (bag, result.vehicle)
+        return cache[key]
+    return get

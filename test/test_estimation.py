@@ -14,34 +14,11 @@ import yaml
 
 from train_rough_ros.params import load_params
 from train_rough_ros.process import process_bag
-from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario
-from train_rough_ros.sim.simulate import simulate
 
 from conftest import ROOT
 
 PARAMS = load_params(ROOT / 'config' / 'estimator.yaml')
-LENGTH_M = 500.0
-
-
-@pytest.fixture(scope='session')
-def runs(tmp_path_factory):
-    """Simulate once per session; each entry: bag directory and its vehicle."""
-    cache = {}
-
-    def get(name, **changes):
-        key = (name, tuple(sorted(changes.items())))
-        if key not in cache:
-            scenario = load_scenario(name)
-            scenario = replace(scenario, length_m=LENGTH_M,
-                               defects=tuple(d for d in scenario.defects
-                                             if d.chainage_m < LENGTH_M - 30), **changes)
-            result = simulate(scenario)
-            bag = tmp_path_factory.mktemp(name) / 'bag'
-            write_simulation(result, bag)
-            cache[key] = (bag, result.vehicle)
-        return cache[key]
-    return get
 
 
 def _process(runs, tmp_path, name, params=PARAMS, **changes):

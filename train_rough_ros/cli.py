@@ -72,7 +72,15 @@ def format_process_summary(summary, out_dir) -> str:
                      f"({acc['correlation_outside_defects']:.3f} outside defects), "
                      f"1/3-octave levels within {acc['max_abs_level_error_db']:.1f} dB "
                      f"({len(acc['bands_m'])} bands)")
-    lines.append(f'outputs in {out_dir}: roughness.csv, summary.json, roughness.png')
+    if 'defect_accuracy' in summary:
+        d = summary['defect_accuracy']
+        lines.append(f"defects vs truth: {d['matched']}/{d['true_defects']} found, "
+                     f"{d['false_alarms']} false alarms, mean location error "
+                     f"{(d['mean_location_error_m'] or 0) * 100:.1f} cm")
+    else:
+        lines.append(f"defects: {summary['defects_found']} found")
+    lines.append(f'outputs in {out_dir}: roughness.csv, defects.csv, sections.csv, '
+                 'summary.json, roughness.png, sections.png, report.html')
     return '\n'.join(lines)
 
 
@@ -94,6 +102,12 @@ def _cmd_tune(args) -> int:
           f"corner {result['corner_q_p_m2']:.1e}, proposed q_p_m2: "
           f"{result['proposed_q_p_m2']:.1e} (plateau reached); "
           f'figure {out / "lcurve.png"}')
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .report import write_report
+    print(f'wrote {write_report(args.out_dir)}')
     return 0
 
 
@@ -162,6 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', default='tune_out', help='folder for lcurve.png and lcurve.json')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_tune)
+
+    p = sub.add_parser('report', help='write OUT_DIR/report.html for a processed run')
+    p.add_argument('out_dir', help='the output folder of `train-rough process`')
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

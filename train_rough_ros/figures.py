@@ -5,6 +5,7 @@ from typing import Dict, Optional
 import matplotlib
 import numpy as np
 
+from .defects import Defect, defect_zones
 from .evaluate import evaluation_bands, load_profile_csv, truth_on_grid
 from .profile import apply_bandpass, bandpass_taps
 from .spectra import format_wavelength, iso3095_level_db, third_octave_levels_db
@@ -83,15 +84,16 @@ def roughness_figure(grid: Dict[str, np.ndarray], path: Path, summary: Dict,
         ax.legend(fontsize=7)
         ax = axes[2, col]
         bands = evaluation_bands(shortest)
-        ok = np.isfinite(est)
+        ok = np.isfinite(est) & (np.isfinite(ref) if ref is not None else True)
         dx = float(np.median(np.diff(x)))
         positions = np.arange(len(bands))
-        ax.plot(positions, third_octave_levels_db(est[ok], dx, bands), 'o-',
+        # The random roughness's spectrum, with the detected defects bridged (EN 15610).
+        bridge = defect_zones(x, [Defect(**d) for d in detected or []])[ok]
+        ax.plot(positions, third_octave_levels_db(np.where(bridge, 0, est[ok]), dx, bands), 'o-',
                 color=COLOURS[rail], label='estimate')
         if ref is not None:
-            both = ok & np.isfinite(ref)
-            ax.plot(positions, third_octave_levels_db(ref[both], dx, bands), 's--', color='0.4',
-                    label='truth')
+            ax.plot(positions, third_octave_levels_db(np.where(bridge, 0, ref[ok]), dx, bands),
+                    's--', color='0.4', label='truth')
         ax.plot(positions, iso3095_level_db(bands), 'k:', label='ISO 3095 limit')
         ax.set_xticks(positions)
         ax.set_xticklabels([format_wavelength(b) for b in bands], rotation=60, fontsize=7)
@@ -99,7 +101,7 @@ def roughness_figure(grid: Dict[str, np.ndarray], path: Path, summary: Dict,
         ax.set_ylabel('level (dB re 1 um)')
         ax.grid(alpha=0.3)
         accuracy = summary.get('accuracy', {}).get(rail)
-        title = '1/3-octave roughness level'
+        title = '1/3-octave level, defects bridged'
         if accuracy:
             title += (f": corr {accuracy['correlation']:.3f}, max |dL| "
                       f"{accuracy['max_abs_level_error_db']:.1f} dB")

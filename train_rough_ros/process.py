@@ -162,6 +162,9 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
         summary['total_s'] = round(time.perf_counter() - t_start, 3)
         with open(tmp / 'summary.json', 'w', encoding='utf-8') as stream:
             json.dump(summary, stream, indent=2, default=float)
+        if figure:
+            from .report import write_report
+            write_report(tmp)
         if out_dir.exists():
             shutil.rmtree(out_dir)
         tmp.rename(out_dir)

@@ -1,0 +1,107 @@
+"""One self-contained HTML page per processed run: summary, figures, defects, sections.
+
+``train-rough report OUT_DIR`` (also written by ``process``) reads ``summary.json``,
+``defects.csv``, ``sections.csv`` and the PNG figures of ``OUT_DIR`` and writes
+``OUT_DIR/report.html`` with the figures embedded (base64), so the file can be mailed on.
+"""
+import base64
+import html
+import json
+from pathlib import Path
+
+from .errors import UserError
+
+_STYLE = """
+body { font-family: sans-serif; margin: 2em; max-width: 1300px; color: #222; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+th, td { border: 1px solid #bbb; padding: 3px 8px; text-align: right; }
+th { background: #eee; } td.text { text-align: left; }
+tr.severe td { background: #fdd; } img { max-width: 100%; border: 1px solid #ddd; }
+"""
+
+
+def _table(header, rows, row_class=None, table_id=None) -> str:
+    head = ''.join(f'<th>{html.escape(str(h))}</th>' for h in header)
+    body = []
+    for i, row in enumerate(rows):
+        cls = f' class="{row_class(i)}"' if row_class and row_class(i) else ''
+        cells = ''.join(
+            f'<td class="text">{html.escape(str(c))}</td>' if isinstance(c, str) and not
+            c.replace('.', '').replace('-', '').replace('+', '').isdigit()
+            else f'<td>{html.escape(str(c))}</td>' for c in row)
+        body.append(f'<tr{cls}>{cells}</tr>')
+    ident = f' id="{table_id}"' if table_id else ''
+    return f'<table{ident}><tr>{head}</tr>{"".join(body)}</table>'
+
+
+def _image(path: Path, alt: str) -> str:
+    if not path.is_file():
+        return f'<p>({html.escape(path.name)} not available)</p>'
+    data = base64.b64encode(path.read_bytes()).decode()
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def _csv(path: Path):
+    if not path.is_file():
+        return [], []
+    lines = [line.split(',') for line in path.read_text().strip().splitlines()]
+    return lines[0], lines[1:]
+
+
+def write_report(out_dir) -> Path:
+    """Write ``report.html`` for a processed run in ``out_dir``."""
+    out_dir = Path(out_dir)
+    summary_path = out_dir / 'summary.json'
+    if not summary_path.is_file():
+        raise UserError(f'{out_dir}: no summary.json (run `train-rough process` first)')
+    summary = json.loads(summary_path.read_text())
+    parts = [f'<h1>Rail roughness report</h1><p>{html.escape(summary.get("vehicle", ""))} '
+             f'&mdash; bag <code>{html.escape(summary.get("bag", ""))}</code></p>']
+    band = summary.get('identifiable_band_m', [0, 0])
+    facts = [
+        ('data', f"{summary.get('duration_s', 0):.1f} s, {summary.get('samples', 0)} samples "
+                 f"x {summary.get('sensors', 0)} sensors"),
+        ('processing', f"{summary.get('processing_s', 0):.1f} s "
+                       f"({summary.get('realtime_factor', 0):.0f}x real time)"),
+        ('model / filter', f"{summary.get('model')} ({summary.get('model_states')} states), "
+                           f"{summary.get('filter')}"),
+        ('identifiable band', f'{band[0] * 100:.1f} cm to {band[1]:g} m'),
+        ('odometry scale error', f"{summary.get('odometry_scale_error', 0) * 100:+.4f} %"),
+        ('defects found', str(summary.get('defects_found', 0))),
+    ]
+    sections = summary.get('sections', {})
+    for rail, count in sections.get('sections_exceeding_iso3095', {}).items():
+        facts.append((f'{rail} rail: sections above ISO 3095',
+                      f"{count} of {sections.get('section_m', 0):g} m"))
+    for rail, acc in summary.get('accuracy', {}).items():
+        facts.append((f'{rail} rail vs truth', f"correlation {acc['correlation']:.3f}, levels "
+                                               f"within {acc['max_abs_level_error_db']:.1f} dB"))
+    if 'defect_accuracy' in summary:
+        d = summary['defect_accuracy']
+        facts.append(('defects vs truth', f"{d['matched']}/{d['true_defects']} found, "
+                                          f"{d['false_alarms']} false alarms"))
+    parts.append('<h2>Summary</h2>' + _table(['item', 'value'], facts, table_id='summary'))
+    parts.append('<h2>Roughness versus chainage</h2>' +
+                 _image(out_dir / 'roughness.png', 'roughness versus chainage'))
+    header, rows = _csv(out_dir / 'defects.csv')
+    parts.append(f'<h2>Isolated defects ({len(rows)})</h2>')
+    if rows:
+        severe_depth = summary.get('detector', {}).get('severe_depth_m', 0.5e-3)
+        shown = [[f'{float(r[0]):.2f}', r[1], r[2], f'{float(r[3]) * 1e3:.3f}',
+                  f'{float(r[4]):.2f}', f'{float(r[5]):.2f}'] for r in rows]
+        parts.append(_table(['chainage (m)', 'rail', 'kind', 'depth (mm)', 'length (m)',
+                             'score'], shown, table_id='defects',
+                            row_class=lambda i: 'severe' if float(rows[i][3]) >= severe_depth
+                            else ''))
+    else:
+        parts.append('<p id="defects">No isolated defect detected.</p>')
+    parts.append('<h2>Section spectra (EN 15610 style)</h2>' +
+                 _image(out_dir / 'sections.png', 'section spectra heat map'))
+    header, rows = _csv(out_dir / 'sections.csv')
+    if rows:
+        parts.append(_table(header, rows, table_id='sections'))
+    page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Rail roughness '
+            f'report</title><style>{_STYLE}</style></head><body>{"".join(parts)}</body></html>')
+    path = out_dir / 'report.html'
+    path.write_text(page, encoding='utf-8')
+    return path
