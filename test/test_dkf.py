@@ -51,23 +51,40 @@ def test_known_input_is_recovered_by_both_filters():
     assert np.abs(difference).max() < 1e-3 * np.abs(force).max()
 
 
-def test_missing_outputs_use_the_others():
+def test_missing_outputs_are_bridged_and_outages_survived():
     ss = _two_mass_system()
-    force, y = _simulate(ss, seed=1)
+    force, y = _simulate(ss, n=30000, seed=1)
     cov = Covariances(q_p=np.array([1.0]), q_x=1e-12, r=np.full(2, 1e-4))
     holes = y.copy()
     rng = np.random.default_rng(4)
     holes[rng.random(len(y)) < 0.05, 1] = np.nan          # 5 % of sensor 2 missing
     holes[5000:5003, :] = np.nan                          # three samples with nothing at all
-    full = SteadyStateDKF(ss, cov).run(y)[:, 0]
-    gappy = SteadyStateDKF(ss, cov).run(holes)[:, 0]
-    varying = DualKalmanFilter(ss, cov, p0_var=1e4).run(holes)[:, 0]
-    assert np.all(np.isfinite(gappy)) and np.all(np.isfinite(varying))
+    holes[12000:14000, 1] = np.nan                        # sensor 2 silent for 2 s
     sos = signal.butter(2, 1.0, 'highpass', fs=1000, output='sos')
-    a, b = signal.sosfiltfilt(sos, gappy)[2000:], signal.sosfiltfilt(sos, full)[2000:]
-    assert np.corrcoef(a, b)[0, 1] > 0.99
-    difference = signal.sosfiltfilt(sos, gappy - varying)[6000:-2000]
-    assert np.abs(difference).max() < 0.05 * np.abs(force).max()
+    ref = signal.sosfiltfilt(sos, force)
+    for estimate in (SteadyStateDKF(ss, cov).run(holes)[:, 0],
+                     DualKalmanFilter(ss, cov, p0_var=1e4).run(holes)[:, 0]):
+        # NaN only where an input's sensor is out (and shortly after); the DC drifts.
+        assert np.isfinite(estimate[:12000]).all() and np.isfinite(estimate[15000:]).all()
+        est = signal.sosfiltfilt(sos, np.where(np.isfinite(estimate), estimate, 0.0))
+        for lo, hi in ((2000, 11000), (17000, 30000)):   # before and after the outage
+            assert np.corrcoef(est[lo:hi], ref[lo:hi])[0, 1] > 0.85   # measured 0.90-0.996
+
+
+def test_switching_filters_do_not_diverge():
+    """Incomplete samples (5 %): the held-value bridge keeps the filter time-invariant."""
+    ss = _two_mass_system()
+    force, y = _simulate(ss, n=20000, seed=2)
+    cov = Covariances(q_p=np.array([1.0]), q_x=1e-12, r=np.full(2, 1e-4))
+    holes = y.copy()
+    rng = np.random.default_rng(5)
+    holes[rng.random(len(y)) < 0.05, 1] = np.nan
+    estimate = SteadyStateDKF(ss, cov).run(holes)[:, 0]
+    sos = signal.butter(2, 1.0, 'highpass', fs=1000, output='sos')
+    est = signal.sosfiltfilt(sos, estimate)[2000:]
+    ref = signal.sosfiltfilt(sos, force)[2000:]
+    assert np.abs(est).max() < 3 * np.abs(ref).max()
+    assert np.corrcoef(est, ref)[0, 1] > 0.9
 
 
 def test_covariances_are_validated():

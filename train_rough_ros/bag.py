@@ -25,7 +25,7 @@ def imu_topic(sensor_name: str) -> str:
 
 @dataclass
 class TopicData:
-    """One topic to write: its type and its encoded messages (n, itemsize) with stamps."""
+    """One topic to write: type, stamps and messages ((n, itemsize) uint8, or a list of bytes)."""
 
     topic: str
     msgtype: str
@@ -62,15 +62,19 @@ def write_bag(bag_dir, topics: Sequence[TopicData],
         which = np.concatenate([np.full(len(t.stamp_ns), i) for i, t in enumerate(topics)])
         row = np.concatenate([np.arange(len(t.stamp_ns)) for t in topics])
         order = np.lexsort((which, stamps))
-        blobs = [t.raw.tobytes() for t in topics]
-        sizes = [t.raw.shape[1] for t in topics]
+        blobs = [t.raw.tobytes() if isinstance(t.raw, np.ndarray) else t.raw for t in topics]
+        sizes = [t.raw.shape[1] if isinstance(t.raw, np.ndarray) else 0 for t in topics]
         sequence = np.zeros(len(topics), dtype=np.int64)
         for count, k in enumerate(order):
             i = which[k]
-            start = row[k] * sizes[i]
+            if sizes[i]:
+                start = row[k] * sizes[i]
+                payload = blobs[i][start:start + sizes[i]]
+            else:
+                payload = bytes(blobs[i][row[k]])
             stamp = int(stamps[k])
             writer.add_message(channel_id=channels[i], log_time=stamp, publish_time=stamp,
-                               sequence=int(sequence[i]), data=blobs[i][start:start + sizes[i]])
+                               sequence=int(sequence[i]), data=payload)
             sequence[i] += 1
             if progress and count % 50000 == 0:
                 progress(count / len(order))

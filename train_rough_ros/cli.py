@@ -111,6 +111,20 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_replay(args) -> int:
+    from .ros.replay import replay
+    sent = replay(args.bag, rate=args.rate, loop=args.loop, clock=not args.no_clock,
+                  topics=args.topics)
+    print(f'replayed {sent} messages from {args.bag}', file=sys.stderr)
+    return 0
+
+
+def _cmd_record(args) -> int:
+    from .ros.replay import record
+    record(args.out, args.topics, duration_s=args.duration)
+    return 0
+
+
 def _report_contact(result) -> None:
     fraction = result.contact_loss_fraction
     if fraction > 0:
@@ -180,6 +194,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('report', help='write OUT_DIR/report.html for a processed run')
     p.add_argument('out_dir', help='the output folder of `train-rough process`')
     p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser('replay', help='publish a bag on its topics with its timing')
+    p.add_argument('bag', help='rosbag2 directory')
+    p.add_argument('--rate', type=float, default=1.0, help='times real time (default 1)')
+    p.add_argument('--loop', action='store_true', help='start again at the end')
+    p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    p.add_argument('--topics', nargs='+', help='only these topics')
+    p.set_defaults(func=_cmd_replay)
+
+    p = sub.add_parser('record', help='record topics into a rosbag2 MCAP bag')
+    p.add_argument('out', help='bag directory to create')
+    p.add_argument('--topics', nargs='+', required=True,
+                   help='e.g. /roughness_node/roughness/left /roughness_node/defects')
+    p.add_argument('--duration', type=float, default=0.0, help='seconds (0: until Ctrl-C)')
+    p.set_defaults(func=_cmd_record)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

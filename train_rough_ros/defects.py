@@ -94,14 +94,16 @@ class _Path:
         self.block = int(round(params.block_m / bin_m))
         self.background = int(round(params.background_m / bin_m))
         self.min_background = int(round(params.min_background_m / bin_m))
-        self.amplitude = np.zeros((len(self.kernels), 0))
+        self.amplitude = np.zeros((len(self.kernels), 0))   # bins offset, offset + 1, ...
         self.sigma = np.zeros((len(self.kernels), 0))
+        self.offset = 0
+        self.norms = np.array([np.dot(k, k) for k in self.kernels])
 
     def extend(self, segment: np.ndarray, pad: int, count: int) -> None:
         """Amplitudes of ``count`` new bins; ``segment`` holds them with ``pad`` either side."""
         new = [signal.oaconvolve(segment, k[::-1], mode='same')[pad:pad + count]
                for k in self.kernels]
-        start = self.amplitude.shape[1]
+        start = self.offset + self.amplitude.shape[1]          # global index of the first
         self.amplitude = np.concatenate([self.amplitude, np.array(new)], axis=1)
         if not self.spread:
             return
@@ -113,18 +115,36 @@ class _Path:
                 spread = np.full(len(self.kernels), np.inf)   # too little background yet
             else:
                 # Neighbouring bins are strongly correlated: every 4th is as good and 4x cheaper.
-                history = self.amplitude[:, lo:j:4]
+                history = self.amplitude[:, lo - self.offset:j - self.offset:4]
                 centred = history - np.median(history, axis=1, keepdims=True)
                 spread = 1.4826 * np.median(np.abs(centred), axis=1)
             sigma[:, j - start:stop - start] = spread[:, None]
         self.sigma = np.concatenate([self.sigma, sigma], axis=1)
 
+    def forget_before(self, index: int) -> None:
+        """Drop the bins before global ``index`` (bounded memory on long runs)."""
+        cut = index - self.offset
+        if cut > 0:
+            self.amplitude = self.amplitude[:, cut:]
+            if self.spread:
+                self.sigma = self.sigma[:, cut:]
+            self.offset = index
+
+    def z_all(self, i: int) -> np.ndarray:
+        """Significance of every template at global bin ``i``."""
+        return np.abs(self.amplitude[:, i - self.offset]) / self.sigma[:, i - self.offset]
+
     def energy(self, i: int) -> np.ndarray:
         """Energy each template explains at bin ``i``: ``<r, t>^2 / <t, t> = a^2 <t, t>``."""
-        return self.amplitude[:, i] ** 2 / np.array([np.dot(k, k) for k in self.kernels])
+        return self.amplitude[:, i - self.offset] ** 2 / self.norms
+
+    def a(self, k, i):
+        """Amplitude of template(s) ``k`` at global bin(s) ``i``."""
+        return self.amplitude[k, np.asarray(i) - self.offset]
 
     def z(self, lo: int, hi: int):
         """Best significance and its template index for bins ``lo .. hi-1``."""
+        lo, hi = lo - self.offset, hi - self.offset
         with np.errstate(divide='ignore', invalid='ignore'):
             z = np.abs(self.amplitude[:, lo:hi]) / self.sigma[:, lo:hi]
         z = np.where(np.isfinite(z), z, 0.0)
@@ -148,17 +168,21 @@ class DefectDetector:
         self.paths = (self.weld, self.weld_depth, self.squat, self.depth)
         self.half = max(path.half for path in self.paths) + 1
         self.exclusion = int(round(p.exclusion_m / bin_m))
-        self.x0: Optional[float] = None          # chainage of buffer index 0
+        self.x0: Optional[float] = None          # chainage of global bin 0
+        self.offset = 0                          # global index of the buffers' first bin
         self.profile = np.zeros(0)
         self.ratio_weld = np.zeros(0)            # z / threshold of each path, per bin
         self.ratio_squat = np.zeros(0)
-        self.decided = 0
+        self.decided = 0                         # global: bins below are decided
         self.last_detection = -10 ** 9
+        self.keep = (int(round(p.background_m / bin_m)) + 2 * self.half + 2 * self.exclusion
+                     + int(round(0.5 / bin_m)))
+        self.batch = int(round(5.0 / bin_m))     # work in steps of >= 5 m: cheaper, same result
 
     @property
     def delay_m(self) -> float:
-        """How far behind the newest bin decisions are made (m)."""
-        return (self.half + self.exclusion) * self.bin_m
+        """How far behind the newest bin a decision can come (m): look-ahead plus batching."""
+        return (self.half + self.exclusion + self.batch) * self.bin_m
 
     def push(self, chainage_m: np.ndarray, roughness_m: np.ndarray) -> List[Defect]:
         """Add finished bins (uniform grid, increasing); return the defects now decided."""
@@ -168,6 +192,8 @@ class DefectDetector:
             self.x0 = float(chainage_m[0])
         values = np.where(np.isfinite(roughness_m), roughness_m, 0.0)
         self.profile = np.concatenate([self.profile, values])
+        if len(self.profile) - len(self.ratio_weld) - self.half < self.batch:
+            return []
         return self._decide(final=False)
 
     def flush(self) -> List[Defect]:
@@ -175,13 +201,15 @@ class DefectDetector:
         return self._decide(final=True)
 
     def _decide(self, final: bool) -> List[Defect]:
-        n = len(self.profile)
+        """Compute the new bins' significance and decide those far enough behind (local)."""
+        n = len(self.profile)                       # buffer-local indices in this block
         complete = n if final else n - self.half
         start = len(self.ratio_weld)
         if complete > start:
             h = self.half
             lo, hi = max(start - h, 0), min(complete + h, n)
-            segment = np.concatenate([np.zeros(h - (start - lo)), self.profile[lo:hi],
+            before = h - (start - lo)
+            segment = np.concatenate([np.zeros(before), self.profile[lo:hi],
                                       np.zeros(complete + h - hi)])
             slope = np.convolve(segment, _SLOPE, mode='same')
             count = complete - start
@@ -190,26 +218,30 @@ class DefectDetector:
             self.squat.extend(slope, h, count)
             self.depth.extend(segment, h, count)
             p = self.params
-            weld = np.maximum(self.weld.z(start, complete)[0],
-                              self.weld_depth.z(start, complete)[0]) / p.weld_threshold_sigma
-            squat = self.squat.z(start, complete)[0] / p.squat_threshold_sigma
+            g0, g1 = self.offset + start, self.offset + complete
+            weld = np.maximum(self.weld.z(g0, g1)[0],
+                              self.weld_depth.z(g0, g1)[0]) / p.weld_threshold_sigma
+            squat = self.squat.z(g0, g1)[0] / p.squat_threshold_sigma
             self.ratio_weld = np.concatenate([self.ratio_weld, weld])
             self.ratio_squat = np.concatenate([self.ratio_squat, squat])
-        last = len(self.ratio_weld) if final else len(self.ratio_weld) - self.exclusion
+        local_last = len(self.ratio_weld) if final else len(self.ratio_weld) - self.exclusion
+        last = self.offset + local_last
         found = []
-        span = slice(self.decided, max(self.decided, last))
+        span = slice(self.decided - self.offset, max(self.decided, last) - self.offset)
         candidates = np.flatnonzero((self.ratio_squat[span] >= 1.0)
                                     | (self.ratio_weld[span] >= 1.0)) + self.decided
-        for i in candidates:
+        for i in candidates:                    # global indices
             if i - self.last_detection <= self.exclusion:
                 continue
-            lo, hi = max(0, i - self.exclusion), i + self.exclusion + 1
-            squat_here = self.ratio_squat[lo:hi].max() >= 1.0
-            if squat_here:   # the long templates respond to an impact too: the squat wins
-                if self.ratio_squat[i] < self.ratio_squat[lo:hi].max():
+            lo = max(self.offset, i - self.exclusion) - self.offset
+            hi = i + self.exclusion + 1 - self.offset
+            k = i - self.offset
+            if self.ratio_squat[lo:hi].max() >= 1.0:
+                # The long templates respond to an impact too: the squat wins.
+                if self.ratio_squat[k] < self.ratio_squat[lo:hi].max():
                     continue
                 defect = self._squat(i)
-            elif self.ratio_weld[i] >= 1.0 and self.ratio_weld[i] >= self.ratio_weld[lo:hi].max():
+            elif self.ratio_weld[k] >= 1.0 and self.ratio_weld[k] >= self.ratio_weld[lo:hi].max():
                 defect = self._weld(i)
             else:
                 continue
@@ -217,19 +249,29 @@ class DefectDetector:
                 self.last_detection = i
                 found.append(defect)
         self.decided = max(self.decided, last)
+        self._forget()
         return found
+
+    def _forget(self) -> None:
+        """Keep only what later decisions can look at: bounded memory on long runs."""
+        surplus = len(self.ratio_weld) - self.keep
+        if surplus < 4 * self.keep:
+            return
+        self.offset += surplus
+        self.profile = self.profile[surplus:]
+        self.ratio_weld, self.ratio_squat = self.ratio_weld[surplus:], self.ratio_squat[surplus:]
+        for path in self.paths:
+            path.forget_before(self.offset)
 
     def _weld(self, i: int) -> Optional[Defect]:
         p = self.params
         with np.errstate(divide='ignore', invalid='ignore'):
-            z_slope = np.abs(self.weld.amplitude[:, i]) / self.weld.sigma[:, i]
-            z_all = np.maximum(z_slope, np.abs(self.weld_depth.amplitude[:, i])
-                               / self.weld_depth.sigma[:, i])
+            z_all = np.maximum(self.weld.z_all(i), self.weld_depth.z_all(i))
         # All long templates fit a weld about equally well (z is flat in L); the length is
         # the one that explains most energy among those close to the best z.
         energy = np.where(z_all >= 0.8 * z_all.max(), self.weld_depth.energy(i), -1.0)
         k = int(np.argmax(energy))
-        amplitude = float(self.weld_depth.amplitude[k, i])
+        amplitude = float(self.weld_depth.a(k, i))
         if abs(amplitude) < p.min_depth_m:
             return None
         return self._make(i, 'weld', amplitude, self.weld.lengths[k], float(z_all.max()),
@@ -241,13 +283,14 @@ class DefectDetector:
         # The impact's ringing follows the squat: place and size it by the deepest dip the
         # short templates fit in the 0.2 m up to the detection.
         back = int(round(0.2 / self.bin_m))
-        window = self.depth.amplitude[:, max(0, i - back):i + 2]
+        first = max(self.depth.offset, i - back)
+        window = self.depth.amplitude[:, first - self.depth.offset:i + 2 - self.depth.offset]
         kk, j = np.unravel_index(int(np.argmax(window)), window.shape)
         amplitude = float(window[kk, j])
         if amplitude >= p.min_depth_m:
-            return self._make(max(0, i - back) + int(j), 'squat', amplitude,
+            return self._make(first + int(j), 'squat', amplitude,
                               self.squat.lengths[k[0]], float(z[0]), p.squat_threshold_sigma)
-        return self._make(i, 'unknown', float(self.depth.amplitude[k[0], i]),
+        return self._make(i, 'unknown', float(self.depth.a(k[0], i)),
                           self.squat.lengths[k[0]], float(z[0]), p.squat_threshold_sigma)
 
     def _make(self, i: int, kind: str, amplitude: float, length: float, z: float,

@@ -149,43 +149,84 @@ class SteadyStateDKF:
     From the steps above with fixed ``G_p, G_x``:
     ``p_k = (I - G_p (C B + D)) p_{k-1} - G_p C A x_{k-1} + G_p y_k`` and
     ``x_k = (I - G_x C)(A x_{k-1} + B p_{k-1}) - G_x D p_k + G_x y_k``.
-    A sample with missing outputs uses gains for the outputs present (cached per pattern).
+
+    Missing outputs. Acceleration outputs put a double zero at ``z = 1`` on every path, so the
+    filter, an inverse, has double poles there: marginally stable, and *any* switching of its
+    update (other gains, or prediction only, whenever a sample is missing) makes it diverge
+    (measured: ~2-6 % growth per switched step at 30 % incomplete samples). So the filter
+    never switches: a short gap of one output (up to ``max_hold`` samples) is bridged with its
+    last value; a longer outage feeds the filter a zero reading (the bias-free mean), which it
+    explains with no roughness, and the input paired with that output (output ``i`` with input
+    ``i``, a square ``D``) is reported as NaN until ``recover`` samples after it is back.
     """
 
-    def __init__(self, ss: StateSpace, cov: Covariances):
-        self.ss, self.cov = ss, cov
+    def __init__(self, ss: StateSpace, cov: Covariances, max_hold: int = 5,
+                 recover: int = 200):
+        self.ss, self.cov, self.max_hold, self.recover = ss, cov, max_hold, recover
         self.n, self.m = ss.A.shape[0], ss.B.shape[1]
         self.z = np.zeros(self.n + self.m)
-        self._systems: Dict[bytes, Tuple[np.ndarray, np.ndarray]] = {}
-        full = np.ones(ss.C.shape[0], dtype=bool)
-        self.F, self.H = self._system(full)
-        self.input_variance = np.diag(steady_state_gains(ss, cov)[2]).copy()
-
-    def _system(self, mask: np.ndarray):
-        key = mask.tobytes()
-        if key not in self._systems and not mask.any():
-            # Nothing measured: predict only (the input holds, the state propagates).
-            F = np.block([[self.ss.A, self.ss.B], [np.zeros((self.m, self.n)), np.eye(self.m)]])
-            self._systems[key] = (F, np.zeros((self.n + self.m, len(mask))))
-        if key not in self._systems:
-            A, B, C, D = self.ss.A, self.ss.B, self.ss.C[mask], self.ss.D[mask]
-            G_p, G_x, _, _ = steady_state_gains(self.ss, self.cov, mask)
-            n, m = self.n, self.m
-            F_pp = np.eye(m) - G_p @ (C @ B + D)
-            F_px = -G_p @ C @ A
-            I_GC = np.eye(n) - G_x @ C
-            F_xx = I_GC @ A - G_x @ D @ F_px
-            F_xp = I_GC @ B - G_x @ D @ F_pp
-            F = np.block([[F_xx, F_xp], [F_px, F_pp]])
-            H_x = G_x - G_x @ D @ G_p
-            H = np.zeros((n + m, len(mask)))
-            H[:, mask] = np.vstack([H_x, G_p])
-            self._systems[key] = (F, H)
-        return self._systems[key]
+        G_p, G_x, self._P_p, self._P_x = steady_state_gains(ss, cov)
+        A, B, C, D = ss.A, ss.B, ss.C, ss.D
+        n, m = self.n, self.m
+        F_pp = np.eye(m) - G_p @ (C @ B + D)
+        F_px = -G_p @ C @ A
+        I_GC = np.eye(n) - G_x @ C
+        self.F = np.block([[I_GC @ A - G_x @ D @ F_px, I_GC @ B - G_x @ D @ F_pp],
+                           [F_px, F_pp]])
+        self.H = np.vstack([G_x - G_x @ D @ G_p, G_p])
+        self.input_variance = np.diag(self._P_p).copy()
+        n_out = ss.C.shape[0]
+        self._last = np.full(n_out, np.nan)
+        self._missing_run = np.zeros(n_out, dtype=int)
+        self._since_outage = np.full(n_out, recover + 1)
 
     def reset(self) -> None:
         """Forget the state (after a gap in the data)."""
         self.z[:] = 0.0
+        self._last[:] = np.nan
+        self._missing_run[:] = 0
+
+    def run(self, Y: np.ndarray) -> np.ndarray:
+        """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in)."""
+        Y = np.array(Y, dtype=float, ndmin=2)
+        measured = np.isfinite(Y)
+        blank = np.zeros(Y.shape, dtype=bool)       # outputs in (or just after) an outage
+        if not measured.all():
+            for k in np.flatnonzero(~measured.all(axis=1)):
+                if k > 0:
+                    self._note(measured[k - 1], Y[k - 1], blank, k - 1)
+                gap = ~measured[k]
+                self._missing_run[gap] += 1
+                self._missing_run[~gap] = 0
+                hold = gap & (self._missing_run <= self.max_hold) & np.isfinite(self._last)
+                outage = gap & ~hold
+                Y[k] = np.where(hold, self._last, np.where(outage, 0.0, Y[k]))
+                self._since_outage[outage] = 0
+                blank[k] = self._since_outage <= self.recover
+        if len(Y):
+            self._note(measured[-1], Y[-1], blank, len(Y) - 1)
+        out = np.empty((len(Y), self.m))
+        self.z = _lti_run(self.F, np.ascontiguousarray(Y @ self.H.T), self.z, self.n, out)
+        if blank.any():
+            m = min(self.m, blank.shape[1])
+            out[:, :m] = np.where(self._blank_span(blank)[:, :m], np.nan, out[:, :m])
+        return out
+
+    def _note(self, measured_row, y_row, blank, k) -> None:
+        self._last = np.where(measured_row, y_row, self._last)
+        self._missing_run = np.where(measured_row, 0, self._missing_run)
+
+    def _blank_span(self, blank: np.ndarray) -> np.ndarray:
+        """Extend each outage's blanking ``recover`` samples past its end (and across calls)."""
+        out = blank.copy()
+        for i in range(blank.shape[1]):
+            starts = np.flatnonzero(blank[:, i])
+            for k in starts:
+                out[k:k + self.recover + 1, i] = True
+        still = out[-1]
+        self._since_outage = np.where(still, np.minimum(self._since_outage, 0),
+                                      self._since_outage + len(blank))
+        return out
 
     def run_with_residuals(self, Y: np.ndarray):
         """Filter complete ``Y``; returns the inputs and the a posteriori output residuals.
@@ -197,24 +238,3 @@ class SteadyStateDKF:
         self.z = _lti_run(self.F, np.ascontiguousarray(Y @ self.H.T), self.z, 0, z_all)
         p = z_all[:, self.n:]
         return p, Y - z_all[:, :self.n] @ self.ss.C.T - p @ self.ss.D.T
-
-    def run(self, Y: np.ndarray) -> np.ndarray:
-        """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in)."""
-        Y = np.asarray(Y, dtype=float)
-        present = np.isfinite(Y)
-        complete = present.all(axis=1)
-        drive = np.where(present, Y, 0.0) @ self.H.T          # (n, n+m), full-mask gains
-        out = np.empty((len(Y), self.m))
-        z = self.z
-        start = 0
-        for k in list(np.flatnonzero(~complete)) + [len(Y)]:
-            if k > start:   # a run of complete samples: the compiled loop
-                z = _lti_run(self.F, np.ascontiguousarray(drive[start:k]), z, self.n,
-                             out[start:k])
-            if k < len(Y):  # a sample with missing outputs: gains for the ones present
-                F_k, H_k = self._system(present[k])
-                z = F_k @ z + H_k @ np.where(present[k], Y[k], 0.0)
-                out[k] = z[self.n:]
-            start = k + 1
-        self.z = z
-        return out

@@ -276,7 +276,7 @@ class RoughnessEstimator:
                 fusers[rail].add(w, first, values)
         out = {}
         for rail, fuser in fusers.items():
-            final = fuser.base + len(fuser.sum) if fuser.base is not None else 0
+            final = fuser.end if fuser.end is not None else 0
             x, values = fuser.advance(final, flush=True)
             out[rail] = Bins(x, values)
         return out

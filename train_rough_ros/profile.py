@@ -90,6 +90,7 @@ class RailFuser:
         self.sum = np.zeros(0)
         self.weight = np.zeros(0)
         self.raw_final = None       # bins below this index have all their wheels' data
+        self.end = None             # one past the last bin any wheel has written
         self.out_next = None        # next bin index to output
 
     def _grow(self, first: int, stop: int) -> None:
@@ -99,9 +100,11 @@ class RailFuser:
             self.out_next = first
         if first < self.base:
             first = self.base
+        self.end = stop if self.end is None else max(self.end, stop)
         need = stop - self.base
         if need > len(self.sum):
-            extra = need - len(self.sum)
+            # Grow by at least the current size: amortised O(1) per bin on long runs.
+            extra = max(need - len(self.sum), len(self.sum), 1024)
             self.sum = np.concatenate([self.sum, np.zeros(extra)])
             self.weight = np.concatenate([self.weight, np.zeros(extra)])
 
@@ -126,7 +129,7 @@ class RailFuser:
         """
         if self.base is None:
             return np.zeros(0), np.zeros(0)
-        final_up_to = min(final_up_to, self.base + len(self.sum))
+        final_up_to = min(final_up_to, self.end)
         self.raw_final = max(self.raw_final, final_up_to)
         last_out = self.raw_final if flush else self.raw_final - self.half
         if last_out <= self.out_next:

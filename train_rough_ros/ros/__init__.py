@@ -1,0 +1,1 @@
+"""The ROS 2 layer: the roughness node, bag replay and recording (thin; needs rclpy)."""

@@ -1,0 +1,224 @@
+"""The live side of the estimator, without ROS: message buffering, grouping, faults, health.
+
+:class:`LiveEstimator` is what the node's callbacks and timer talk to. Callbacks only append
+``(stamp, value)`` to per-sensor buffers; :meth:`LiveEstimator.process` (the node's timer)
+groups the buffered samples into instants, drops late and duplicated ones, handles time
+jumps, and feeds complete batches to the shared :class:`~train_rough_ros.estimator.
+RoughnessEstimator` and the defect detectors. Offline processing uses the same estimator, so
+live and offline give the same numbers (after the start-up transient).
+
+Faults handled and counted (see :class:`Health`): NaN/inf readings, samples older than what
+was processed (late or out of order), duplicates, a sensor missing from an instant (the DKF
+updates with the others), a gap in all sensors (the filter restarts), a backward time jump
+(a looped bag: everything restarts), odometry silence (samples wait, then are dropped after
+``odom_timeout_s``), a stopped train (nothing binned).
+"""
+from dataclasses import dataclass, field
+import time
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+
+from .defects import Defect, DefectDetector, DetectorParams
+from .estimator import Bins, RoughnessEstimator
+from .params import EstimatorParams
+from .preprocess import group_samples
+from .vehicle import Vehicle
+
+
+@dataclass
+class Health:
+    """Counters and gauges for ``/diagnostics``."""
+
+    received: List[int] = field(default_factory=list)     # per sensor
+    invalid: List[int] = field(default_factory=list)      # NaN / inf, per sensor
+    late: List[int] = field(default_factory=list)         # older than processed, per sensor
+    duplicates: List[int] = field(default_factory=list)
+    odometry_received: int = 0
+    odometry_late: int = 0
+    dropped_no_odometry: int = 0
+    resets_time_jump: int = 0
+    bins_published: int = 0
+    defects: int = 0
+    latencies_s: List[float] = field(default_factory=list)
+    last_sample_s: Optional[float] = None
+    last_odometry_s: Optional[float] = None
+
+
+class LiveEstimator:
+    """Streaming front end: per-sensor buffers in, bins and defects out (see module doc)."""
+
+    def __init__(self, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
+                 r_mps2_sq: Optional[float] = None, max_speed_mps: float = 40.0,
+                 detector: Optional[DetectorParams] = None, hold_s: float = 0.2,
+                 odom_timeout_s: float = 1.0, clock: Callable[[], float] = time.monotonic):
+        self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
+        self.r_mps2_sq, self.max_speed_mps = r_mps2_sq, max_speed_mps
+        self.detector_params = detector or DetectorParams()
+        self.hold_s, self.odom_timeout_s, self.clock = hold_s, odom_timeout_s, clock
+        n = len(vehicle.sensors)
+        self.health = Health(received=[0] * n, invalid=[0] * n, late=[0] * n,
+                             duplicates=[0] * n)
+        self._stamps: List[List[int]] = [[] for _ in range(n)]
+        self._values: List[List[float]] = [[] for _ in range(n)]
+        self._arrival: List[float] = []
+        self._odom: List[tuple] = []
+        self._t0_ns: Optional[int] = None
+        self._processed_ns = -np.iinfo(np.int64).max
+        self._watermark = np.full(n, -np.iinfo(np.int64).max, dtype=np.int64)
+        self._start()
+
+    def _start(self) -> None:
+        self.estimator = RoughnessEstimator(self.vehicle, self.params, self.fs_hz,
+                                            r_mps2_sq=self.r_mps2_sq,
+                                            max_speed_mps=self.max_speed_mps)
+        self.detectors = {rail: DefectDetector(rail, self.params.bin_m, self.estimator.taps,
+                                               self.detector_params)
+                          for rail in self.estimator.rails}
+
+    # ------------------------------------------------------------- callbacks
+    def add_imu(self, sensor: int, stamp_ns: int, accel_z_mps2: float) -> None:
+        """Buffer one sample (called by the Imu callback; cheap)."""
+        self.health.received[sensor] += 1
+        if not np.isfinite(accel_z_mps2):
+            self.health.invalid[sensor] += 1
+            return
+        self._stamps[sensor].append(stamp_ns)
+        self._values[sensor].append(accel_z_mps2)
+        self._arrival.append(self.clock())
+
+    def add_odometry(self, stamp_ns: int, distance_m: float, speed_mps: float) -> None:
+        """Buffer one odometry sample."""
+        self.health.odometry_received += 1
+        self._odom.append((stamp_ns, distance_m, speed_mps))
+
+    # ------------------------------------------------------------- the timer
+    def process(self, flush: bool = False) -> Dict:
+        """Work through what arrived; returns ``{'bins': {rail: Bins}, 'defects': [...]}``."""
+        out = {'bins': {}, 'defects': []}
+        stamps = [np.asarray(s, dtype=np.int64) for s in self._stamps]
+        values = [np.asarray(v, dtype=float) for v in self._values]
+        arrivals = self._arrival
+        self._stamps = [[] for _ in stamps]
+        self._values = [[] for _ in values]
+        self._arrival = []
+        odom, self._odom = self._odom, []
+        if odom:
+            self._push_odometry(np.array(odom))
+        if not any(len(s) for s in stamps):
+            return out
+        newest = max(int(s.max()) for s in stamps if len(s))
+        if self._t0_ns is not None and newest < self._processed_ns - int(1e9):
+            self._time_jump()
+        for i, s in enumerate(stamps):
+            if len(s):
+                self._watermark[i] = max(self._watermark[i], int(s.max()))
+        instants, table = self._group(stamps, values)
+        if self._t0_ns is None and len(instants):
+            self._t0_ns = int(instants[0])
+        # An instant is ready once every live sensor has delivered up to it (callbacks of
+        # different topics arrive in bursts); a silent sensor is waited for ``hold_s`` only.
+        hold_ns = int(self.hold_s * 1e9)
+        alive = self._watermark >= newest - hold_ns
+        complete_to = self._watermark[alive].min() if alive.any() else newest
+        ready = (instants <= complete_to) | (instants <= newest - hold_ns)
+        if not flush and len(ready):
+            last_ready = np.flatnonzero(~ready)
+            cut = last_ready[0] if len(last_ready) else len(instants)
+            self._requeue(instants[cut:], table[cut:])
+            instants, table = instants[:cut], table[:cut]
+        if len(instants):
+            self._processed_ns = int(instants[-1])
+            self.health.last_sample_s = (instants[-1] - self._t0_ns) * 1e-9
+            t_s = (instants - self._t0_ns) * 1e-9
+            bins = self.estimator.push_imu(t_s, table)
+            if flush:
+                bins = _merge(bins, self.estimator.finish())
+            self._drop_stale()
+            out['bins'] = bins
+            for rail, b in bins.items():
+                self.health.bins_published += len(b.chainage_m)
+                out['defects'] += self.detectors[rail].push(b.chainage_m, b.roughness_m)
+            if flush:
+                for detector in self.detectors.values():
+                    out['defects'] += detector.flush()
+            self.health.defects += len(out['defects'])
+            if any(len(b.chainage_m) for b in bins.values()) and arrivals:
+                self.health.latencies_s.append(self.clock() - arrivals[-1])
+                del self.health.latencies_s[:-1000]
+        return out
+
+    def _push_odometry(self, odom: np.ndarray) -> None:
+        if self._t0_ns is None:
+            self._t0_ns = int(odom[0, 0])
+        t_s = (odom[:, 0] - self._t0_ns) * 1e-9
+        before = self.estimator.counters.late_samples
+        self.estimator.push_odometry(t_s, odom[:, 1], odom[:, 2])
+        self.health.odometry_late += self.estimator.counters.late_samples - before
+        self.health.last_odometry_s = float(t_s[-1])
+
+    def _group(self, stamps, values):
+        """Instants from the per-sensor samples; late samples and duplicates counted, dropped."""
+        kept_s, kept_v = [], []
+        for i, (s, v) in enumerate(zip(stamps, values)):
+            late = s <= self._processed_ns
+            self.health.late[i] += int(late.sum())
+            s, v = s[~late], v[~late]
+            order = np.argsort(s, kind='stable')
+            s, v = s[order], v[order]
+            unique = np.concatenate([[True], np.diff(s) > 0]) if len(s) else np.zeros(0, bool)
+            self.health.duplicates[i] += int((~unique).sum())
+            kept_s.append(s[unique])
+            kept_v.append(v[unique])
+        tolerance = int(self.params.stamp_tolerance_s * 1e9)
+        return group_samples(kept_s, kept_v, tolerance)
+
+    def _requeue(self, instants: np.ndarray, table: np.ndarray) -> None:
+        now = self.clock()
+        for i in range(table.shape[1]):
+            present = np.isfinite(table[:, i])
+            self._stamps[i] = list(instants[present]) + self._stamps[i]
+            self._values[i] = list(table[present, i]) + self._values[i]
+        self._arrival = [now] * int(np.isfinite(table).any(axis=1).sum()) + self._arrival
+
+    def _drop_stale(self) -> None:
+        """Samples waiting for odometry longer than ``odom_timeout_s`` are given up."""
+        est = self.estimator
+        if not len(est._pending_t):
+            return
+        latest_odom = est.odometry.latest_s
+        horizon = float(est._pending_t[-1]) - self.odom_timeout_s
+        stale = (est._pending_t < horizon) & (est._pending_t > latest_odom)
+        if stale.any():
+            self.health.dropped_no_odometry += int(stale.sum())
+            est._pending_t, est._pending_r = est._pending_t[~stale], est._pending_r[~stale]
+
+    def _time_jump(self) -> None:
+        """Time went backwards (a looped bag, a clock reset): start again from scratch."""
+        self.health.resets_time_jump += 1
+        self._t0_ns = None
+        self._processed_ns = -np.iinfo(np.int64).max
+        self._watermark[:] = -np.iinfo(np.int64).max
+        self._start()
+
+    # ------------------------------------------------------------- health
+    def odometry_silent(self) -> bool:
+        """True when samples arrive but odometry has not for ``odom_timeout_s``."""
+        h = self.health
+        return (h.last_sample_s is not None and
+                (h.last_odometry_s is None
+                 or h.last_sample_s - h.last_odometry_s > self.odom_timeout_s))
+
+
+def _merge(a: Dict[str, Bins], b: Dict[str, Bins]) -> Dict[str, Bins]:
+    out = dict(a)
+    for rail, bins in b.items():
+        if rail in out:
+            out[rail] = Bins(np.concatenate([out[rail].chainage_m, bins.chainage_m]),
+                             np.concatenate([out[rail].roughness_m, bins.roughness_m]))
+        else:
+            out[rail] = bins
+    return out
+
+
+__all__ = ['Defect', 'Health', 'LiveEstimator']

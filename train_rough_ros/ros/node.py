@@ -1,0 +1,299 @@
+"""``roughness_node``: live rail roughness and defect alerts from axle-box Imu + Odometry.
+
+Subscribes (sensor-data QoS, raw CDR) to one ``sensor_msgs/Imu`` topic per axle-box sensor and
+to ``nav_msgs/Odometry``; a timer hands the buffered samples to the shared streaming
+estimator (:class:`train_rough_ros.live.LiveEstimator`) and publishes
+
+* ``~/roughness/left``, ``~/roughness/right`` (``geometry_msgs/PointStamped``, reliable): one
+  message per finished chainage bin, ``point.x`` chainage (m), ``point.z`` roughness (m);
+* ``~/defects`` (``diagnostic_msgs/DiagnosticArray``, reliable, transient local): one status
+  per detected defect;
+* ``/diagnostics`` at 1 Hz: input rates, drops, latency, filter state.
+
+Parameters are declared with descriptors (``config/node.yaml`` documents each); a wrong one
+stops the node at start with one line.
+"""
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import List
+
+import numpy as np
+
+from ..defects import DetectorParams
+from ..errors import UserError
+from ..live import LiveEstimator
+from ..params import EstimatorParams, params_from_dict
+from ..paths import default_vehicle_path
+from ..vehicle import load_vehicle, Sensor
+
+NODE_NAME = 'roughness_node'
+_ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
+
+
+def _descriptor(description: str, read_only: bool = True):
+    from rcl_interfaces.msg import ParameterDescriptor
+    return ParameterDescriptor(description=description, read_only=read_only)
+
+
+class RoughnessNode:
+    """The node: parameters, subscriptions, timer, publishers. Logic lives in LiveEstimator."""
+
+    def __init__(self, node):
+        self.node = node
+        self._declare()
+        vehicle = self._vehicle()
+        self.vehicle = vehicle
+        params = self._estimator_params()
+        r = node.get_parameter('r_mps2_sq').value
+        self.live = LiveEstimator(
+            vehicle, params, node.get_parameter('sampling_rate_hz').value,
+            r_mps2_sq=r if r > 0 else None,
+            max_speed_mps=node.get_parameter('max_speed_mps').value,
+            detector=self._detector_params(),
+            hold_s=node.get_parameter('group_hold_s').value,
+            odom_timeout_s=node.get_parameter('odom_timeout_s').value,
+            clock=lambda: node.get_clock().now().nanoseconds * 1e-9)
+        self._subscribe()
+        self._advertise()
+        self._last_diag = {}
+        node.create_timer(node.get_parameter('processing_period_s').value, self._process)
+        node.create_timer(1.0, self._diagnostics)
+        node.get_logger().info(
+            f'{len(vehicle.sensors)} sensors on {vehicle.name!r}; model '
+            f'{params.model}, filter {params.filter}; band '
+            f'{self.live.estimator.shortest_m * 100:.1f} cm to {params.longest_wavelength_m} m; '
+            f'bins final ~{self._final_distance_m():.1f} m behind the leading wheelset')
+
+    # ------------------------------------------------------------- parameters
+    def _declare(self) -> None:
+        n = self.node
+        d = _descriptor
+        n.declare_parameter('vehicle_file', '',
+                            d('vehicle YAML (masses, suspension, geometry, sensors); "": the '
+                              'installed Manchester coach'))
+        n.declare_parameter('sensor_names', [''], d('sensor names; [""]: the vehicle file\'s'))
+        n.declare_parameter('sensor_topics', [''], d('Imu topic per sensor; [""]: '
+                                                    '<name>/imu/data_raw'))
+        n.declare_parameter('sensor_frame_ids', [''], d('expected header.frame_id per sensor; '
+                                                       '[""]: not checked'))
+        n.declare_parameter('sensor_wheelsets', [0], d('wheelset (1..4) per sensor; [0]: the '
+                                                      'vehicle file\'s'))
+        n.declare_parameter('sensor_sides', [''], d('left/right per sensor; [""]: the vehicle '
+                                                   'file\'s'))
+        n.declare_parameter('odom_topic', 'odom', d('nav_msgs/Odometry topic'))
+        n.declare_parameter('input_queue_depth', 2000, d('history depth of the input topics'))
+        n.declare_parameter('odom_timeout_s', 1.0, d('samples wait this long for odometry'))
+        n.declare_parameter('sampling_rate_hz', 1000.0, d('nominal axle-box sampling rate'))
+        n.declare_parameter('max_speed_mps', 20.0, d('line speed; sets the band\'s short end: '
+                                                    'v_max / (0.32 fs)'))
+        n.declare_parameter('r_mps2_sq', -1.0, d('measurement noise (m/s^2)^2; -1: default'))
+        n.declare_parameter('shortest_wavelength_m', 0.0, d('band short end; 0: from speed'))
+        n.declare_parameter('processing_period_s', 0.05, d('how often buffered samples run'))
+        n.declare_parameter('group_hold_s', 0.2, d('wait for a silent sensor this long'))
+        n.declare_parameter('output_frame_id', 'track', d('header.frame_id of the bins'))
+        for f in fields(EstimatorParams):
+            if f.name in _ESTIMATOR_SKIP:
+                continue
+            default = getattr(EstimatorParams(), f.name)
+            n.declare_parameter(f.name, default, d(f'estimator: {f.name} (see params.py)'))
+        for f in fields(DetectorParams):
+            default = getattr(DetectorParams(), f.name)
+            value = list(default) if isinstance(default, tuple) else default
+            n.declare_parameter(f'detector.{f.name}', value, d(f'defect detector: {f.name}'))
+
+    def _estimator_params(self) -> EstimatorParams:
+        values = {f.name: self.node.get_parameter(f.name).value
+                  for f in fields(EstimatorParams) if f.name not in _ESTIMATOR_SKIP}
+        shortest = self.node.get_parameter('shortest_wavelength_m').value
+        params = params_from_dict(values, source=f'{NODE_NAME} parameters')
+        return replace(params, shortest_wavelength_m=shortest if shortest > 0 else None)
+
+    def _detector_params(self) -> DetectorParams:
+        values = {}
+        for f in fields(DetectorParams):
+            value = self.node.get_parameter(f'detector.{f.name}').value
+            if isinstance(value, (list, tuple)):
+                value = tuple(float(v) for v in value)
+            elif isinstance(value, (int, float)) and value <= 0:
+                raise UserError(f'{NODE_NAME}: detector.{f.name}: must be > 0, got {value}')
+            values[f.name] = value
+        return DetectorParams(**values)
+
+    def _vehicle(self):
+        value = self.node.get_parameter('vehicle_file').value
+        path = Path(value) if value else default_vehicle_path()
+        vehicle = load_vehicle(path)
+        names = [s for s in self.node.get_parameter('sensor_names').value if s]
+        if not names:
+            return vehicle
+        wheelsets = list(self.node.get_parameter('sensor_wheelsets').value)
+        sides = list(self.node.get_parameter('sensor_sides').value)
+        if len(wheelsets) != len(names) or len(sides) != len(names):
+            raise UserError(f'{NODE_NAME}: sensor_names, sensor_wheelsets and sensor_sides '
+                            'must have the same length')
+        sensors = []
+        for name, wheelset, side in zip(names, wheelsets, sides):
+            if wheelset not in (1, 2, 3, 4):
+                raise UserError(f'{NODE_NAME}: sensor {name}: wheelset must be 1..4, '
+                                f'got {wheelset}')
+            if side not in ('left', 'right'):
+                raise UserError(f"{NODE_NAME}: sensor {name}: side must be 'left' or 'right', "
+                                f'got {side!r}')
+            sensors.append(Sensor(name, int(wheelset), side))
+        return replace(vehicle, sensors=tuple(sensors))
+
+    def _final_distance_m(self) -> float:
+        """How far behind the leading wheelset bins become final (trailing wheel + FIR)."""
+        offsets = self.vehicle.wheelset_offsets_m
+        return (max(offsets) - min(offsets)) + len(self.live.estimator.taps) // 2 * \
+            self.live.params.bin_m
+
+    # ------------------------------------------------------------- wiring
+    def _subscribe(self) -> None:
+        from nav_msgs.msg import Odometry
+        from rclpy.qos import qos_profile_sensor_data, QoSProfile
+        from sensor_msgs.msg import Imu
+        # Sensor-data QoS (best effort: matches best-effort and reliable publishers), with a
+        # deep queue: at 8 x 1 kHz a single-threaded executor falls behind in bursts and the
+        # default depth of 5 loses a third of the samples.
+        sensor_qos = QoSProfile(depth=self.node.get_parameter('input_queue_depth').value,
+                                reliability=qos_profile_sensor_data.reliability,
+                                durability=qos_profile_sensor_data.durability)
+        from .conversions import ImuReader, OdometryReader
+        topics = [t for t in self.node.get_parameter('sensor_topics').value if t]
+        if topics and len(topics) != len(self.vehicle.sensors):
+            raise UserError(f'{NODE_NAME}: sensor_topics has {len(topics)} entries for '
+                            f'{len(self.vehicle.sensors)} sensors')
+        topics = topics or [f'{s.name}/imu/data_raw' for s in self.vehicle.sensors]
+        self.topics = topics
+        self.readers: List[ImuReader] = []
+        self.bad_messages = 0
+        for i, topic in enumerate(topics):
+            reader = ImuReader()
+            self.readers.append(reader)
+            self.node.create_subscription(Imu, topic, self._imu_callback(i, reader),
+                                          sensor_qos, raw=True)
+        odom_reader = OdometryReader()
+
+        def on_odometry(raw: bytes) -> None:
+            try:
+                self.live.add_odometry(*odom_reader.read(raw))
+            except ValueError:
+                self.bad_messages += 1
+        self.node.create_subscription(Odometry, self.node.get_parameter('odom_topic').value,
+                                      on_odometry, sensor_qos, raw=True)
+
+    def _imu_callback(self, index: int, reader):
+        live = self.live
+
+        def on_imu(raw: bytes) -> None:
+            try:
+                stamp_ns, accel, _ = reader.read(raw)
+            except ValueError:
+                self.bad_messages += 1
+                return
+            live.add_imu(index, stamp_ns, accel)
+        return on_imu
+
+    def _advertise(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_bins = {rail: self.node.create_publisher(PointStamped, f'~/roughness/{rail}',
+                                                          reliable)
+                         for rail in ('left', 'right')}
+        self.pub_defects = self.node.create_publisher(DiagnosticArray, '~/defects', latched)
+        self.pub_diag = self.node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    # ------------------------------------------------------------- timers
+    def _process(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import defect_array, point
+        out = self.live.process()
+        stamp = self.node.get_clock().now().to_msg()
+        frame = self.node.get_parameter('output_frame_id').value
+        for rail, bins in out['bins'].items():
+            publisher = self.pub_bins[rail]
+            for x, r in zip(bins.chainage_m, bins.roughness_m):
+                if np.isfinite(r):
+                    publisher.publish(point(stamp, x, r, frame))
+        for defect in out['defects']:
+            level = DiagnosticStatus.ERROR if defect.severe else DiagnosticStatus.WARN
+            self.pub_defects.publish(defect_array(stamp, defect, level))
+            self.node.get_logger().warning(
+                f'defect: {defect.kind} on the {defect.rail} rail at {defect.chainage_m:.2f} m, '
+                f'{defect.depth_m * 1e3:.2f} mm deep, score {defect.score:.2f}')
+
+    def _diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from .conversions import status
+        h = self.live.health
+        previous = self._last_diag or {'received': list(h.received), 'odom': 0}
+        rates = [a - b for a, b in zip(h.received, previous['received'])]
+        odom_rate = h.odometry_received - previous['odom']
+        self._last_diag = {'received': list(h.received), 'odom': h.odometry_received}
+        nominal = self.live.fs_hz
+        statuses = []
+        for i, sensor in enumerate(self.vehicle.sensors):
+            low = rates[i] < 0.9 * nominal
+            level = DiagnosticStatus.WARN if low else DiagnosticStatus.OK
+            statuses.append(status(
+                f'{NODE_NAME}: input {sensor.name}', level,
+                'Frequency too low' if low else 'OK',
+                {'Actual frequency (Hz)': float(rates[i]), 'Target frequency (Hz)': nominal,
+                 'topic': self.topics[i], 'received': h.received[i], 'invalid': h.invalid[i],
+                 'late': h.late[i], 'duplicates': h.duplicates[i]}, hardware_id=sensor.name))
+        silent = self.live.odometry_silent()
+        statuses.append(status(
+            f'{NODE_NAME}: odometry', DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
+            'No odometry' if silent else 'OK',
+            {'Actual frequency (Hz)': float(odom_rate), 'late': h.odometry_late,
+             'dropped samples waiting for odometry': h.dropped_no_odometry}))
+        est = self.live.estimator
+        latencies = np.array(h.latencies_s[-200:]) if h.latencies_s else np.zeros(1)
+        stopped = bool(est.odometry.v_mps.size and est.odometry.v_mps[-1]
+                       < self.live.params.min_speed_mps)
+        statuses.append(status(
+            f'{NODE_NAME}: filter', DiagnosticStatus.OK,
+            'stopped: nothing binned' if stopped else 'running',
+            {'model': self.live.params.model, 'filter': self.live.params.filter,
+             'odometry scale error': est.scale_error, 'filter resets (gaps)': est.counters.resets,
+             'resets (time jumps)': h.resets_time_jump, 'bins published': h.bins_published,
+             'defects': h.defects, 'latency p50 (s)': float(np.percentile(latencies, 50)),
+             'latency p99 (s)': float(np.percentile(latencies, 99)),
+             'undecodable messages': self.bad_messages}))
+        array = DiagnosticArray()
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        array.status = statuses
+        self.pub_diag.publish(array)
+
+
+def main(argv=None) -> int:
+    """Entry point of ``roughness_node`` (``ros2 run`` and the console script)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = rclpy.create_node(NODE_NAME)
+    try:
+        RoughnessNode(node)
+    except UserError as exc:
+        print(f'{NODE_NAME}: error: {exc}', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
