@@ -27,7 +27,7 @@ Units follow the model: here ``p`` is roughness in m, so ``Q_p`` is m^2 per samp
 (m/s^2)^2 and ``Q_x`` is in the units of the model's states squared.
 """
 from dataclasses import dataclass
-from typing import Dict, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import scipy.linalg as sla

@@ -182,7 +182,7 @@ class LiveEstimator:
         self._arrival = [now] * int(np.isfinite(table).any(axis=1).sum()) + self._arrival
 
     def _drop_stale(self) -> None:
-        """Samples waiting for odometry longer than ``odom_timeout_s`` are given up."""
+        """Give up samples that waited for odometry longer than ``odom_timeout_s``."""
         est = self.estimator
         if not len(est._pending_t):
             return
@@ -203,7 +203,7 @@ class LiveEstimator:
 
     # ------------------------------------------------------------- health
     def odometry_silent(self) -> bool:
-        """True when samples arrive but odometry has not for ``odom_timeout_s``."""
+        """Tell whether samples arrive but odometry has not for ``odom_timeout_s``."""
         h = self.health
         return (h.last_sample_s is not None and
                 (h.last_odometry_s is None

@@ -70,7 +70,7 @@ def point(stamp, chainage_m: float, roughness_m: float, frame_id: str) -> PointS
 
 def status(name: str, level: int, message: str, values: Dict[str, object],
            hardware_id: str = '') -> DiagnosticStatus:
-    """A DiagnosticStatus with key-values as strings."""
+    """Build a DiagnosticStatus with its key-values as strings."""
     s = DiagnosticStatus()
     s.level = level
     s.name, s.message, s.hardware_id = name, message, hardware_id
@@ -95,4 +95,3 @@ def defect_array(stamp, defect, level: int) -> DiagnosticArray:
                             'kind': defect.kind, 'depth_m': defect.depth_m,
                             'length_m': defect.length_m, 'score': defect.score})]
     return array
-

@@ -73,20 +73,20 @@ class RoughnessNode:
                             d('vehicle YAML (masses, suspension, geometry, sensors); "": the '
                               'installed Manchester coach'))
         n.declare_parameter('sensor_names', [''], d('sensor names; [""]: the vehicle file\'s'))
-        n.declare_parameter('sensor_topics', [''], d('Imu topic per sensor; [""]: '
-                                                    '<name>/imu/data_raw'))
-        n.declare_parameter('sensor_frame_ids', [''], d('expected header.frame_id per sensor; '
-                                                       '[""]: not checked'))
-        n.declare_parameter('sensor_wheelsets', [0], d('wheelset (1..4) per sensor; [0]: the '
-                                                      'vehicle file\'s'))
-        n.declare_parameter('sensor_sides', [''], d('left/right per sensor; [""]: the vehicle '
-                                                   'file\'s'))
+        n.declare_parameter('sensor_topics', [''],
+                            d('Imu topic per sensor; [""]: <name>/imu/data_raw'))
+        n.declare_parameter('sensor_frame_ids', [''],
+                            d('expected header.frame_id per sensor; [""]: not checked'))
+        n.declare_parameter('sensor_wheelsets', [0],
+                            d('wheelset (1..4) per sensor; [0]: the vehicle file\'s'))
+        n.declare_parameter('sensor_sides', [''],
+                            d('left/right per sensor; [""]: the vehicle file\'s'))
         n.declare_parameter('odom_topic', 'odom', d('nav_msgs/Odometry topic'))
         n.declare_parameter('input_queue_depth', 2000, d('history depth of the input topics'))
         n.declare_parameter('odom_timeout_s', 1.0, d('samples wait this long for odometry'))
         n.declare_parameter('sampling_rate_hz', 1000.0, d('nominal axle-box sampling rate'))
-        n.declare_parameter('max_speed_mps', 20.0, d('line speed; sets the band\'s short end: '
-                                                    'v_max / (0.32 fs)'))
+        n.declare_parameter('max_speed_mps', 20.0,
+                            d('line speed; sets the band\'s short end: v_max / (0.32 fs)'))
         n.declare_parameter('r_mps2_sq', -1.0, d('measurement noise (m/s^2)^2; -1: default'))
         n.declare_parameter('shortest_wavelength_m', 0.0, d('band short end; 0: from speed'))
         n.declare_parameter('processing_period_s', 0.05, d('how often buffered samples run'))
