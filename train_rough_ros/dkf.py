@@ -151,17 +151,19 @@ class SteadyStateDKF:
     ``x_k = (I - G_x C)(A x_{k-1} + B p_{k-1}) - G_x D p_k + G_x y_k``.
 
     Missing outputs. Acceleration outputs put a double zero at ``z = 1`` on every path, so the
-    filter, an inverse, has double poles there: marginally stable, and *any* switching of its
-    update (other gains, or prediction only, whenever a sample is missing) makes it diverge
-    (measured: ~2-6 % growth per switched step at 30 % incomplete samples). So the filter
-    never switches: a short gap of one output (up to ``max_hold`` samples) is bridged with its
-    last value; a longer outage feeds the filter a zero reading (the bias-free mean), which it
-    explains with no roughness, and the input paired with that output (output ``i`` with input
-    ``i``, a square ``D``) is reported as NaN until ``recover`` samples after it is back.
+    filter, an inverse, has double poles there: any error in one sample grows into a ramp
+    (a single wrong sample: up to 0.6 mm of drift within 0.2 s on the default coach) until the
+    drift high-pass removes it, and switching its gains sample by sample (other gains, or
+    prediction only, whenever a sample is missing) makes it diverge outright (measured:
+    +0.1 % growth per step at 5 % incomplete samples). So the filter never switches: a short
+    gap of one output (up to ``max_hold`` samples) is bridged with its last value, a longer
+    outage with a zero reading (the bias-free mean), and the input paired with that output
+    (output ``i`` with input ``i``, a square ``D``) is reported as NaN from the gap until
+    ``recover`` samples after it; the estimator leaves that wheel out of the fusion meanwhile.
     """
 
     def __init__(self, ss: StateSpace, cov: Covariances, max_hold: int = 5,
-                 recover: int = 200):
+                 recover: int = 500):
         self.ss, self.cov, self.max_hold, self.recover = ss, cov, max_hold, recover
         self.n, self.m = ss.A.shape[0], ss.B.shape[1]
         self.z = np.zeros(self.n + self.m)
@@ -178,7 +180,8 @@ class SteadyStateDKF:
         n_out = ss.C.shape[0]
         self._last = np.full(n_out, np.nan)
         self._missing_run = np.zeros(n_out, dtype=int)
-        self._since_outage = np.full(n_out, recover + 1)
+        self._count = 0                                   # samples filtered so far
+        self._blank_until = np.full(n_out, -1, dtype=np.int64)   # absolute sample index
 
     def reset(self) -> None:
         """Forget the state (after a gap in the data)."""
@@ -190,42 +193,27 @@ class SteadyStateDKF:
         """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in)."""
         Y = np.array(Y, dtype=float, ndmin=2)
         measured = np.isfinite(Y)
-        blank = np.zeros(Y.shape, dtype=bool)       # outputs in (or just after) an outage
-        if not measured.all():
-            for k in np.flatnonzero(~measured.all(axis=1)):
-                if k > 0:
-                    self._note(measured[k - 1], Y[k - 1], blank, k - 1)
-                gap = ~measured[k]
-                self._missing_run[gap] += 1
-                self._missing_run[~gap] = 0
-                hold = gap & (self._missing_run <= self.max_hold) & np.isfinite(self._last)
-                outage = gap & ~hold
-                Y[k] = np.where(hold, self._last, np.where(outage, 0.0, Y[k]))
-                self._since_outage[outage] = 0
-                blank[k] = self._since_outage <= self.recover
+        base = self._count
+        index = base + np.arange(len(Y))
+        blank = index[:, None] <= self._blank_until[None, :]    # spans from earlier calls
+        for k in np.flatnonzero(~measured.all(axis=1)):
+            if k > 0:
+                self._last = np.where(measured[k - 1], Y[k - 1], self._last)
+            gap = ~measured[k]
+            self._missing_run[gap] += 1
+            self._missing_run[~gap] = 0
+            hold = gap & (self._missing_run <= self.max_hold) & np.isfinite(self._last)
+            Y[k] = np.where(hold, self._last, np.where(gap, 0.0, Y[k]))
+            self._blank_until[gap] = base + k + self.recover
+            blank[k:k + self.recover + 1, gap] = True
         if len(Y):
-            self._note(measured[-1], Y[-1], blank, len(Y) - 1)
+            self._last = np.where(measured[-1], Y[-1], self._last)
+            self._missing_run = np.where(measured[-1], 0, self._missing_run)
         out = np.empty((len(Y), self.m))
         self.z = _lti_run(self.F, np.ascontiguousarray(Y @ self.H.T), self.z, self.n, out)
-        if blank.any():
-            m = min(self.m, blank.shape[1])
-            out[:, :m] = np.where(self._blank_span(blank)[:, :m], np.nan, out[:, :m])
-        return out
-
-    def _note(self, measured_row, y_row, blank, k) -> None:
-        self._last = np.where(measured_row, y_row, self._last)
-        self._missing_run = np.where(measured_row, 0, self._missing_run)
-
-    def _blank_span(self, blank: np.ndarray) -> np.ndarray:
-        """Extend each outage's blanking ``recover`` samples past its end (and across calls)."""
-        out = blank.copy()
-        for i in range(blank.shape[1]):
-            starts = np.flatnonzero(blank[:, i])
-            for k in starts:
-                out[k:k + self.recover + 1, i] = True
-        still = out[-1]
-        self._since_outage = np.where(still, np.minimum(self._since_outage, 0),
-                                      self._since_outage + len(blank))
+        self._count += len(Y)
+        m = min(self.m, blank.shape[1])
+        out[:, :m][blank[:, :m]] = np.nan
         return out
 
     def run_with_residuals(self, Y: np.ndarray):

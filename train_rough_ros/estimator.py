@@ -162,8 +162,11 @@ class RoughnessEstimator:
 
     def _filter_chunk(self, t_s: np.ndarray, accel: np.ndarray) -> None:
         y = self.bias.apply(accel)
-        r, self._drift_zi = signal.sosfilt(self._drift_sos, self.filter.run(y), axis=0,
-                                           zi=self._drift_zi)
+        raw = self.filter.run(y)
+        unknown = ~np.isfinite(raw)            # a wheel whose sensor had a gap (dkf.py)
+        r, self._drift_zi = signal.sosfilt(self._drift_sos, np.where(unknown, 0.0, raw),
+                                           axis=0, zi=self._drift_zi)
+        r[unknown] = np.nan
         self._pending_t = np.concatenate([self._pending_t, t_s - self.params.sensor_delay_s])
         self._pending_r = np.vstack([self._pending_r, r])
 
