@@ -15,7 +15,7 @@ from launch_ros.actions import Node
 
 PACKAGE = 'train_rough_ros'
 EXECUTABLE = 'roughness_node'
-PARAMS_FILE = os.path.join('config', 'node.yaml')
+PARAMS_FILE = 'config/node.yaml'
 
 
 def generate_launch_description():

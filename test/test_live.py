@@ -82,17 +82,15 @@ def _window(t, lo_s, hi_s):
 
 
 FAULTS = {
-    'drop 5 % of one sensor': lambda kind, i, t, v, rng: [] if (
-        kind == 'imu' and i == 2 and rng.random() < 0.05) else ([(t, v)] if kind == 'imu'
-                                                               else True),
-    'one sensor silent 2 s': lambda kind, i, t, v, rng: [] if (
-        kind == 'imu' and i == 5 and _window(t, 4, 6)) else ([(t, v)] if kind == 'imu'
-                                                             else True),
+    'drop 5 % of one sensor': lambda kind, i, t, v, rng: (
+        ([] if i == 2 and rng.random() < 0.05 else [(t, v)]) if kind == 'imu' else True),
+    'one sensor silent 2 s': lambda kind, i, t, v, rng: (
+        ([] if i == 5 and _window(t, 4, 6) else [(t, v)]) if kind == 'imu' else True),
     # A duplicate, or a stale copy (its stamp 60 ms old) arriving after newer samples.
     'duplicates and out of order': lambda kind, i, t, v, rng: (
-        [(t, v), (t, v)] if rng.random() < 0.02 else
-        [(t, v), (t - 60_000_000, v)] if rng.random() < 0.01 else [(t, v)]) if kind == 'imu'
-    else True,
+        [(t, v), (t, v)] if rng.random() < 0.02
+        else [(t, v), (t - 60_000_000, v)] if rng.random() < 0.01
+        else [(t, v)]) if kind == 'imu' else True,
     'NaN values': lambda kind, i, t, v, rng: [
         (t, float('nan') if i == 1 and _window(t, 4, 4.1) else v)] if kind == 'imu' else True,
     '1 s gap in all topics': lambda kind, i, t, v, rng: (

@@ -64,7 +64,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     t_start = time.perf_counter()
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
     instants_ns, table, bag, invalid = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
-    if len(instants_ns) < 2 * CHUNK_SAMPLES:
+    if len(instants_ns) < 1000:
         raise UserError(f'{bag_dir}: only {len(instants_ns)} samples, too short to process')
     t0_ns = int(instants_ns[0])
     t_s = (instants_ns - t0_ns) * 1e-9

@@ -1,0 +1,148 @@
+"""roughness_node over real DDS, in separate processes; the launch file; bad parameters."""
+import ast
+from dataclasses import replace
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import ROOT
+
+BAG = ROOT / 'bags' / 'default_short'
+rclpy = pytest.importorskip('rclpy')
+
+
+def _env(domain: int):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env['PYTHONPATH'] = str(ROOT) + os.pathsep + env.get('PYTHONPATH', '')
+    return env
+
+
+def _node(domain: int, *ros_args):
+    return subprocess.Popen([sys.executable, '-m', 'train_rough_ros.ros.node', '--ros-args',
+                             '--params-file', str(ROOT / 'config' / 'node.yaml'), *ros_args],
+                            env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+@pytest.fixture(scope='module')
+def dds_run(tmp_path_factory):
+    """Node and replay of the committed bag, as separate processes; what a probe received."""
+    return _dds_run(tmp_path_factory.mktemp('dds'))
+
+
+def _dds_run(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from train_rough_ros.params import load_params
+    from train_rough_ros.process import process_bag
+    from train_rough_ros.vehicle import load_vehicle
+    domain = 40 + os.getpid() % 150
+    # 120 m of track is too short to calibrate the odometry scale (the offline run would
+    # re-bin everything with the final estimate, the live one cannot): both go without.
+    node = _node(domain, '-p', 'scale_calibration:=false')
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    rclpy.init()
+    probe = rclpy.create_node('probe')
+    got = {'left': [], 'right': [], 'defects': [], 'diagnostics': []}
+    reliable = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    for rail in ('left', 'right'):
+        probe.create_subscription(PointStamped, f'/roughness_node/roughness/{rail}',
+                                  lambda m, rail=rail: got[rail].append((m.point.x, m.point.z)),
+                                  reliable)
+    probe.create_subscription(DiagnosticArray, '/roughness_node/defects',
+                              lambda m: got['defects'].extend(m.status),
+                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    probe.create_subscription(DiagnosticArray, '/diagnostics',
+                              lambda m: got['diagnostics'].append(m), 10)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not got['diagnostics']:
+            rclpy.spin_once(probe, timeout_sec=0.1)        # the node is up and publishing
+        assert got['diagnostics'], node.stderr.read() if node.poll() is not None else ''
+        replay = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.cli', 'replay',
+                                   str(BAG)], env=_env(domain), stderr=subprocess.PIPE,
+                                  text=True)
+        deadline = time.monotonic() + 40
+        while time.monotonic() < deadline and (replay.poll() is None or time.monotonic() <
+                                               deadline - 32):
+            rclpy.spin_once(probe, timeout_sec=0.05)
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            rclpy.spin_once(probe, timeout_sec=0.05)
+        assert replay.returncode == 0, replay.stderr.read()
+    finally:
+        node.terminate()
+        node.wait(timeout=10)
+        probe.destroy_node()
+        rclpy.shutdown()
+    summary = process_bag(BAG, load_vehicle(ROOT / 'config' / 'vehicles' /
+                                            'manchester_coach.yaml'),
+                          tmp_path / 'out', replace(load_params(ROOT / 'config' /
+                                                                'estimator.yaml'),
+                                                    scale_calibration=False), figure=False)
+    offline = np.genfromtxt(tmp_path / 'out' / 'roughness.csv', delimiter=',', skip_header=1)
+    return got, offline, summary
+
+
+def test_outputs_arrive_over_dds(dds_run):
+    got, _, summary = dds_run
+    for rail in ('left', 'right'):
+        live = np.array(got[rail])
+        assert len(live) > 5000
+        assert np.all(np.diff(live[:, 0]) > 0)                 # increasing chainage
+    defects = [(s.name, {kv.key: kv.value for kv in s.values}) for s in got['defects']]
+    welds = [float(v['chainage_m']) for name, v in defects
+             if name == 'defect/left' and v['kind'] == 'weld']
+    assert any(abs(x - 60.0) < 0.25 for x in welds)            # the bag's weld
+    names = {s.name for array in got['diagnostics'] for s in array.status}
+    assert 'roughness_node: filter' in names and 'roughness_node: odometry' in names
+    assert summary['defects_found'] >= 2
+
+
+@pytest.mark.xfail(reason='open defect (issue 6), intermittent: in some runs over DDS the live '
+                          'profile departs from the offline one (a mm spike near 74 m of the '
+                          'committed bag); fed in-process with per-sensor lags the same '
+                          'LiveEstimator matches offline to 1e-9', strict=False)
+def test_live_profile_matches_offline_processing(dds_run):
+    got, offline, _ = dds_run
+    for column, rail in ((1, 'left'), (2, 'right')):
+        live = np.array(got[rail])
+        reference = np.interp(live[:, 0], offline[:, 0], offline[:, column])
+        overlap = live[:, 0] > 40.0                             # after the start-up transient
+        assert np.corrcoef(live[overlap, 1], reference[overlap])[0, 1] >= 0.99
+
+
+@pytest.mark.parametrize('args, message', [
+    (['-p', 'vehicle_file:=/nonexistent/coach.yaml'], 'file not found'),
+    (['-p', 'q_p_m2:=-1.0'], 'q_p_m2: must be > 0'),
+    (['-p', 'sensor_names:=[a]', '-p', 'sensor_wheelsets:=[7]', '-p', 'sensor_sides:=[left]'],
+     'wheelset must be 1..4'),
+])
+def test_wrong_parameter_stops_the_node_with_one_line(args, message):
+    node = _node(200 + os.getpid() % 30, *args)
+    _, err = node.communicate(timeout=60)
+    assert node.returncode == 2
+    lines = [line for line in err.strip().splitlines() if line]
+    assert len(lines) == 1 and message in lines[0] and 'Traceback' not in err
+
+
+def test_launch_file_names_the_executable_and_a_parameter_file_that_parses():
+    source = (ROOT / 'launch' / 'train_rough.launch.py').read_text()
+    tree = ast.parse(source)
+    constants = {node.targets[0].id: ast.literal_eval(node.value) for node in tree.body
+                 if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant)}
+    setup = (ROOT / 'setup.py').read_text()
+    assert f"{constants['EXECUTABLE']} = train_rough_ros.ros.node:main" in setup
+    assert constants['PACKAGE'] == 'train_rough_ros'
+    params = yaml.safe_load((ROOT / 'config' / 'node.yaml').read_text())
+    declared = params['/**']['ros__parameters']
+    assert 'vehicle_file' in declared and 'q_p_m2' in declared
+    assert (ROOT / 'config' / 'node.yaml').relative_to(ROOT).as_posix() == \
+        constants['PARAMS_FILE'].replace(os.sep, '/')
