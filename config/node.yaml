@@ -18,7 +18,7 @@
     start_chainage_m: 0.0         # chainage of the odometry reference point at distance 0
     sampling_rate_hz: 1000.0      # nominal axle-box sampling rate
     odom_timeout_s: 1.0           # samples wait this long for odometry, then are dropped
-    group_hold_s: 0.2             # an instant waits for every live sensor, a silent one this long
+    group_hold_s: 1.0             # an instant waits for every live sensor, a silent one this long
     processing_period_s: 0.05     # the filter runs in batches at this period
     # --- filter ---------------------------------------------------------------------------
     model: reduced                # reduced (32 states) or full (50 states)

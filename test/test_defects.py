@@ -92,7 +92,7 @@ def test_causal_detector_equals_offline_within_its_delay(processed):
     assert len(offline) >= 3
     assert [(round(d.chainage_m, 6), d.kind, round(d.depth_m, 9)) for d in found] == \
         [(round(d.chainage_m, 6), d.kind, round(d.depth_m, 9)) for d in offline]
-    assert live.delay_m < 10.0
+    assert live.delay_m < 15.0            # look-ahead (~7 m) + the 5 m batches
 
 
 def test_section_levels_are_right():

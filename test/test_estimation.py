@@ -133,7 +133,9 @@ def test_nan_samples_are_skipped_and_counted(runs, tmp_path):
     for name, series in contents.imu.items():
         accel = series.accel_z_mps2.copy()
         if name == '/axlebox_2_left/imu/data_raw':
-            accel[10000:10050] = np.nan
+            # 50 readings lost one by one (a burst is an outage: test_live.py covers it).
+            lost = np.random.default_rng(3).choice(np.arange(2000, 20000), 50, replace=False)
+            accel[lost] = np.nan
         topics.append(TopicData(name, 'sensor_msgs/msg/Imu', series.stamp_ns,
                                 cdr.encode_imu(series.stamp_ns, accel, series.frame_id, 0.0025)))
     odom = contents.odom

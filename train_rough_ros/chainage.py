@@ -91,14 +91,17 @@ class ScaleCalibrator:
             a, b = profiles.get(pair[0]), profiles.get(pair[1])
             if a is None or b is None:
                 continue
-            both = np.isfinite(a) & np.isfinite(b)
-            if both.sum() < 8 * self.max_lag:
+            # Only whole windows: a gap's edges (a wheel left out, a filter restart) would
+            # bias the lag, and each window counts with its normalised correlation, so that
+            # no single window can outweigh the others.
+            if not (np.isfinite(a).all() and np.isfinite(b).all()) or len(a) < 8 * self.max_lag:
                 continue
-            a0 = np.where(np.isfinite(a), a, 0.0)
-            b0 = np.where(np.isfinite(b), b, 0.0)
-            full = signal.correlate(a0, b0, mode='full', method='fft')
-            centre = len(b0) - 1
-            self.sums[pair] += full[centre - self.max_lag:centre + self.max_lag + 1]
+            full = signal.correlate(a, b, mode='full', method='fft')
+            norm = np.sqrt(np.dot(a, a) * np.dot(b, b))
+            if not norm > 0:
+                continue
+            centre = len(b) - 1
+            self.sums[pair] += full[centre - self.max_lag:centre + self.max_lag + 1] / norm
         return self._estimate()
 
     def _estimate(self) -> Optional[float]:

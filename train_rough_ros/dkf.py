@@ -157,9 +157,11 @@ class SteadyStateDKF:
     prediction only, whenever a sample is missing) makes it diverge outright (measured:
     +0.1 % growth per step at 5 % incomplete samples). So the filter never switches: a short
     gap of one output (up to ``max_hold`` samples) is bridged with its last value, a longer
-    outage with a zero reading (the bias-free mean), and the input paired with that output
+    outage with a zero reading (the bias-free mean; the filter's own prediction, tried too,
+    leaves larger errors once the output returns), and the input paired with that output
     (output ``i`` with input ``i``, a square ``D``) is reported as NaN from the gap until
-    ``recover`` samples after it; the estimator leaves that wheel out of the fusion meanwhile.
+    ``recover`` samples after it; the estimator leaves that wheel, and the other wheel of its
+    wheelset, out of the fusion meanwhile.
     """
 
     def __init__(self, ss: StateSpace, cov: Covariances, max_hold: int = 5,
@@ -189,13 +191,17 @@ class SteadyStateDKF:
         self._last[:] = np.nan
         self._missing_run[:] = 0
 
-    def run(self, Y: np.ndarray) -> np.ndarray:
-        """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in)."""
+    def run(self, Y: np.ndarray, blank: bool = True) -> np.ndarray:
+        """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in).
+
+        Inputs disturbed by a gap are NaN; with ``blank=False`` they keep their (disturbed)
+        values and :attr:`last_unknown` marks them instead.
+        """
         Y = np.array(Y, dtype=float, ndmin=2)
         measured = np.isfinite(Y)
         base = self._count
         index = base + np.arange(len(Y))
-        blank = index[:, None] <= self._blank_until[None, :]    # spans from earlier calls
+        blank_mask = index[:, None] <= self._blank_until[None, :]   # spans from earlier calls
         for k in np.flatnonzero(~measured.all(axis=1)):
             if k > 0:
                 self._last = np.where(measured[k - 1], Y[k - 1], self._last)
@@ -205,15 +211,18 @@ class SteadyStateDKF:
             hold = gap & (self._missing_run <= self.max_hold) & np.isfinite(self._last)
             Y[k] = np.where(hold, self._last, np.where(gap, 0.0, Y[k]))
             self._blank_until[gap] = base + k + self.recover
-            blank[k:k + self.recover + 1, gap] = True
+            blank_mask[k:k + self.recover + 1, gap] = True
         if len(Y):
             self._last = np.where(measured[-1], Y[-1], self._last)
             self._missing_run = np.where(measured[-1], 0, self._missing_run)
         out = np.empty((len(Y), self.m))
         self.z = _lti_run(self.F, np.ascontiguousarray(Y @ self.H.T), self.z, self.n, out)
         self._count += len(Y)
-        m = min(self.m, blank.shape[1])
-        out[:, :m][blank[:, :m]] = np.nan
+        m = min(self.m, blank_mask.shape[1])
+        self.last_unknown = np.zeros(out.shape, dtype=bool)
+        self.last_unknown[:, :m] = blank_mask[:, :m]
+        if blank:
+            out[self.last_unknown] = np.nan
         return out
 
     def run_with_residuals(self, Y: np.ndarray):

@@ -118,7 +118,9 @@ class RoughnessEstimator:
     def _new_filter(self):
         if self.params.filter == 'time_varying':
             return DualKalmanFilter(self.ss, self.covariances, p0_var=1e-8)
-        return SteadyStateDKF(self.ss, self.covariances)
+        # After a gap the error left in the filter decays with the 1 Hz drift high-pass
+        # (tau ~0.16 s): 1.5 s brings a 20 mm disturbance below 2 um.
+        return SteadyStateDKF(self.ss, self.covariances, recover=int(1.5 * self.fs_hz))
 
     def push_odometry(self, t_s, distance_m, speed_mps) -> None:
         """Odometry samples: stamps (s), distance travelled (m), speed (m/s)."""
@@ -162,9 +164,22 @@ class RoughnessEstimator:
 
     def _filter_chunk(self, t_s: np.ndarray, accel: np.ndarray) -> None:
         y = self.bias.apply(accel)
-        raw = self.filter.run(y)
-        unknown = ~np.isfinite(raw)            # a wheel whose sensor had a gap (dkf.py)
-        r, self._drift_zi = signal.sosfilt(self._drift_sos, np.where(unknown, 0.0, raw),
+        if isinstance(self.filter, SteadyStateDKF):
+            # Keep the drift high-pass fed with the filter's values through a gap (a switch
+            # to zeros and back would leave a step); blank the result instead.
+            raw = self.filter.run(y, blank=False)
+            unknown = self.filter.last_unknown.copy()
+        else:
+            raw = self.filter.run(y)
+            unknown = ~np.isfinite(raw)
+        if unknown.any():
+            # The gap also disturbs the other wheel of the same wheelset (they share its
+            # bounce and roll): leave both out meanwhile.
+            for i, w in enumerate(self.inputs):
+                partner = self.inputs.index(w ^ 1) if (w ^ 1) in self.inputs else None
+                if partner is not None:
+                    unknown[:, partner] |= unknown[:, i]
+        r, self._drift_zi = signal.sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0),
                                            axis=0, zi=self._drift_zi)
         r[unknown] = np.nan
         self._pending_t = np.concatenate([self._pending_t, t_s - self.params.sensor_delay_s])

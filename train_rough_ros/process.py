@@ -18,7 +18,7 @@ import numpy as np
 from .bag import imu_topic, read_bag
 from .errors import UserError
 from .estimator import Bins, RoughnessEstimator
-from .defects import (defect_scores, defect_zones, DetectorParams, detect,
+from .defects import (Defect, defect_scores, defect_zones, DetectorParams, detect,
                       read_truth_defects, write_defects_csv)
 from .evaluate import compare, evaluation_bands, load_profile_csv
 from .params import EstimatorParams
@@ -147,9 +147,14 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
         truth_dir = bag_dir / 'truth'
         if (truth_dir / 'contact_roughness.csv').is_file():
             truth = load_profile_csv(truth_dir / 'contact_roughness.csv')
-            summary['accuracy'] = compare(grid, truth, estimator.shortest_m,
-                                          params.longest_wavelength_m, exclude=bridge)
             true_defects = read_truth_defects(truth_dir / 'defects.csv')
+            # The random roughness's spectrum is judged with every defect bridged, found or
+            # not: a squat the detector missed would otherwise stand in both profiles.
+            known = bridge | defect_zones(grid['chainage_m'], [
+                Defect(d['chainage_m'], d['rail'], d['kind'], d['depth_m'], d['length_m'], 1.0)
+                for d in true_defects])
+            summary['accuracy'] = compare(grid, truth, estimator.shortest_m,
+                                          params.longest_wavelength_m, exclude=known)
             summary['defect_accuracy'] = defect_scores(
                 defects, true_defects, float(grid['chainage_m'][-1] - grid['chainage_m'][0]),
                 min_squat_length_m=2 * max_speed / fs_hz if max_speed else 0.0)

@@ -90,7 +90,7 @@ class RoughnessNode:
         n.declare_parameter('r_mps2_sq', -1.0, d('measurement noise (m/s^2)^2; -1: default'))
         n.declare_parameter('shortest_wavelength_m', 0.0, d('band short end; 0: from speed'))
         n.declare_parameter('processing_period_s', 0.05, d('how often buffered samples run'))
-        n.declare_parameter('group_hold_s', 0.2, d('wait for a silent sensor this long'))
+        n.declare_parameter('group_hold_s', 1.0, d('wait for a silent sensor this long'))
         n.declare_parameter('output_frame_id', 'track', d('header.frame_id of the bins'))
         for f in fields(EstimatorParams):
             if f.name in _ESTIMATOR_SKIP:
