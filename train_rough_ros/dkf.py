@@ -33,15 +33,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .model import StateSpace
-
-try:  # the steady-state recursion is the one per-sample loop of the estimator
-    from numba import njit
-except ImportError:  # pragma: no cover - plain Python where numba is absent
-    def njit(*args, **kwargs):
-        """Stand-in for numba.njit: run the function as plain Python."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
+from .jit import njit
 
 
 @njit(cache=True)

@@ -18,16 +18,8 @@ from typing import Optional
 import numpy as np
 
 from .. import model as mdl
+from ..jit import njit
 from ..vehicle import GRAVITY_MPS2, Vehicle
-
-try:  # numba turns the 1e6-step loop from minutes into seconds; the maths is the same without
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is absent
-    def njit(*args, **kwargs):
-        """Stand-in for numba.njit: run the function as plain Python."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
 
 
 @dataclass(frozen=True)
