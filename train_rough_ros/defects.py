@@ -164,8 +164,9 @@ class DefectDetector:
         self.weld = _Path(long, bin_m, taps, True, p)
         self.weld_depth = _Path(long, bin_m, taps, False, p)
         self.squat = _Path(short, bin_m, taps, True, p)
-        self.depth = _Path(short, bin_m, taps, False, p, spread=False)
-        self.paths = (self.weld, self.weld_depth, self.squat, self.depth)
+        # Squat depths are needed at detections only: those templates are applied there.
+        self.depth_kernels = [_template(L, bin_m, taps, False) for L in short]
+        self.paths = (self.weld, self.weld_depth, self.squat)
         self.half = max(path.half for path in self.paths) + 1
         self.exclusion = int(round(p.exclusion_m / bin_m))
         self.x0: Optional[float] = None          # chainage of global bin 0
@@ -216,7 +217,6 @@ class DefectDetector:
             self.weld.extend(slope, h, count)
             self.weld_depth.extend(segment, h, count)
             self.squat.extend(slope, h, count)
-            self.depth.extend(segment, h, count)
             p = self.params
             g0, g1 = self.offset + start, self.offset + complete
             weld = np.maximum(self.weld.z(g0, g1)[0],
@@ -283,15 +283,28 @@ class DefectDetector:
         # The impact's ringing follows the squat: place and size it by the deepest dip the
         # short templates fit in the 0.2 m up to the detection.
         back = int(round(0.2 / self.bin_m))
-        first = max(self.depth.offset, i - back)
-        window = self.depth.amplitude[:, first - self.depth.offset:i + 2 - self.depth.offset]
+        first = max(self.offset, i - back)
+        window = self._amplitudes(self.depth_kernels, first, i + 2)
         kk, j = np.unravel_index(int(np.argmax(window)), window.shape)
         amplitude = float(window[kk, j])
         if amplitude >= p.min_depth_m:
             return self._make(first + int(j), 'squat', amplitude,
                               self.squat.lengths[k[0]], float(z[0]), p.squat_threshold_sigma)
-        return self._make(i, 'unknown', float(self.depth.a(k[0], i)),
+        here = float(self._amplitudes(self.depth_kernels, i, i + 1)[k[0], 0])
+        return self._make(i, 'unknown', here,
                           self.squat.lengths[k[0]], float(z[0]), p.squat_threshold_sigma)
+
+    def _amplitudes(self, kernels, lo: int, hi: int) -> np.ndarray:
+        """Template amplitudes ``<r, t>`` at global bins ``lo .. hi-1`` (zeros past the ends)."""
+        out = np.empty((len(kernels), hi - lo))
+        for k, kernel in enumerate(kernels):
+            h = len(kernel) // 2
+            a, b = lo - h - self.offset, hi + h - self.offset
+            segment = self.profile[max(a, 0):min(b, len(self.profile))]
+            segment = np.concatenate([np.zeros(max(0, -a)), segment,
+                                      np.zeros(max(0, b - len(self.profile)))])
+            out[k] = np.correlate(segment, kernel, mode='valid')[:hi - lo]
+        return out
 
     def _make(self, i: int, kind: str, amplitude: float, length: float, z: float,
               threshold: float) -> Defect:

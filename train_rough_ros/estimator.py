@@ -65,7 +65,7 @@ class RoughnessEstimator:
 
     def __init__(self, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
                  r_mps2_sq: Optional[float] = None, max_speed_mps: Optional[float] = None,
-                 keep_history: bool = False):
+                 keep_history: bool = False, stream_output: bool = True):
         self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
         full = mdl.full_model(vehicle)
         self.linear_model = full if params.model == 'full' else mdl.reduced_model(full)
@@ -111,6 +111,8 @@ class RoughnessEstimator:
         self._pending_r = np.zeros((0, len(self.inputs)))
         self._last_t: Optional[float] = None
         self.keep_history = keep_history
+        # Offline runs that re-bin the whole history at the end need no streamed bins.
+        self.stream_output = stream_output
         self._history: List[np.ndarray] = []
         self._history_t: List[np.ndarray] = []
 
@@ -213,9 +215,11 @@ class RoughnessEstimator:
             self.counters.stopped_samples += int((~moving).sum())
             x_ref = self._chainage(d, self.scale_error)
             x_raw = self._chainage(d, 0.0)
+            passes = ((self.grids, x_ref, self._add_fused),) if self.stream_output else ()
+            if self.params.scale_calibration:
+                passes += ((self._calib_grids, x_raw, self._add_calib),)
             for i, w in enumerate(self.inputs):
-                for grids, x, sink in ((self.grids, x_ref, self._add_fused),
-                                       (self._calib_grids, x_raw, self._add_calib)):
+                for grids, x, sink in passes:
                     for a, b in _runs(moving):
                         first, values = grids[w].add(x[a:b] + self.offsets[w], r[a:b, i])
                         sink(w, first, values)
@@ -225,7 +229,7 @@ class RoughnessEstimator:
             return out
         else:
             latest_ref = None
-        for rail, fuser in self.fusers.items():
+        for rail, fuser in (self.fusers.items() if self.stream_output else ()):
             if latest_ref is None:
                 final_bin = fuser.raw_final if fuser.raw_final is not None else 0
             else:

@@ -75,7 +75,8 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     odom_t = (odom.stamp_ns - t0_ns) * 1e-9
     max_speed = float(np.percentile(odom.speed_mps, 99)) if len(odom.speed_mps) else None
     estimator = RoughnessEstimator(vehicle, params, fs_hz, r_mps2_sq=r_from_bag,
-                                   max_speed_mps=max_speed, keep_history=True)
+                                   max_speed_mps=max_speed, keep_history=True,
+                                   stream_output=not params.scale_calibration)
     estimator.push_odometry(odom_t, odom.distance_m, odom.speed_mps)
     estimator.counters.invalid_values += invalid
     streamed = {rail: [] for rail in estimator.rails}
@@ -97,10 +98,13 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     tmp.mkdir(parents=True)
     try:
         grid = write_roughness_csv(tmp / 'roughness.csv', final, params.bin_m)
-        defects = []
-        for rail in estimator.rails:
-            defects += detect(grid['chainage_m'], grid[f'{rail}_m'], rail, estimator.taps,
-                              detector_params)
+        # The two rails' detectors are independent and numpy/scipy release the GIL.
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            found = pool.map(lambda rail: detect(grid['chainage_m'], grid[f'{rail}_m'], rail,
+                                                 estimator.taps, detector_params),
+                             sorted(estimator.rails))
+        defects = [d for per_rail in found for d in per_rail]
         defects.sort(key=lambda d: d.chainage_m)
         write_defects_csv(tmp / 'defects.csv', defects)
         duration = float(t_s[-1] - t_s[0])
