@@ -14,6 +14,7 @@
     sensor_sides: [""]            # left / right per sensor, seen in the direction of travel
     odom_topic: odom              # nav_msgs/Odometry
     input_queue_depth: 2000       # sensor-data QoS (best effort) with a deep queue
+    executor: single              # single, or events (rclpy's experimental EventsExecutor)
     chainage_source: distance     # distance: pose.pose.position.x; speed: integrate twist
     start_chainage_m: 0.0         # chainage of the odometry reference point at distance 0
     sampling_rate_hz: 1000.0      # nominal axle-box sampling rate

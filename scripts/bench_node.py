@@ -35,6 +35,7 @@ def main():
     """Run and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0)
+    parser.add_argument('--executor', default='single', choices=('single', 'events'))
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ.update(ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -51,7 +52,8 @@ def main():
         write_simulation(simulate(scenario), f'{tmp}/bag')
         node = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.ros.node', '--ros-args',
                                  '--params-file', str(ROOT / 'config' / 'node.yaml'),
-                                 '-p', 'scale_calibration:=false'], env=env)
+                                 '-p', 'scale_calibration:=false',
+                                 '-p', f'executor:={args.executor}'], env=env)
         rclpy.init()
         probe = rclpy.create_node('bench_probe')
         lags, diag, odom = [], {}, {'d': 0.0}

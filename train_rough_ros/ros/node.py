@@ -83,6 +83,8 @@ class RoughnessNode:
                             d('left/right per sensor; [""]: the vehicle file\'s'))
         n.declare_parameter('odom_topic', 'odom', d('nav_msgs/Odometry topic'))
         n.declare_parameter('input_queue_depth', 2000, d('history depth of the input topics'))
+        n.declare_parameter('executor', 'single', d('single (SingleThreadedExecutor) or events '
+                                                    '(experimental EventsExecutor)'))
         n.declare_parameter('odom_timeout_s', 1.0, d('samples wait this long for odometry'))
         n.declare_parameter('sampling_rate_hz', 1000.0, d('nominal axle-box sampling rate'))
         n.declare_parameter('max_speed_mps', 20.0,
@@ -286,7 +288,16 @@ def main(argv=None) -> int:
         rclpy.try_shutdown()
         return 2
     try:
-        rclpy.spin(node)
+        if node.get_parameter('executor').value == 'events':
+            # rclpy 7.1's EventsExecutor busy-loops in spin(); a spin_once loop works and
+            # costs less than half the CPU of the single-threaded one (ROS_NOTES.md).
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+            executor.add_node(node)
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
