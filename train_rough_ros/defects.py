@@ -87,7 +87,6 @@ class _Path:
     def __init__(self, lengths, bin_m, taps, slope, params: DetectorParams,
                  spread: bool = True):
         self.lengths = list(lengths)
-        self.slope = slope
         self.spread = spread              # False: amplitudes only (no significance needed)
         self.kernels = [_template(L, bin_m, taps, slope) for L in self.lengths]
         self.half = max(len(k) for k in self.kernels) // 2

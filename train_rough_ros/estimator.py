@@ -7,7 +7,7 @@ axle-box samples in any chunking, get back the bins of fused roughness that beca
     Odometry ──► chainage x_j(t) = x0 + d(t - delay)/(1 + s) + o_j  (s: calibrated scale)
                        └──► per-wheel grid ──► fusion per rail ──► FIR band-pass ──► bins
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -41,7 +41,6 @@ class Counters:
     late_samples: int = 0        # not newer than what came before
     resets: int = 0              # gaps that restarted the filter
     stopped_samples: int = 0     # below min_speed: nothing binned
-    extra: Dict[str, int] = field(default_factory=dict)
 
 
 def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,

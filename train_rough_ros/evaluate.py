@@ -4,7 +4,6 @@ Truth and estimate are compared on the estimate's grid, both band-limited by the
 band-pass (the identifiable band), away from the ends of the run (``edge_m``).
 """
 import io
-from pathlib import Path
 import re
 from typing import Dict, Optional
 
@@ -87,14 +86,3 @@ def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], short
             'level_error_all_db': [round(float(a - b), 2) for a, b in zip(lev_e_all, lev_r_all)],
         }
     return results
-
-
-def defect_mask(chainage_m: np.ndarray, defects_csv: Path, half_width_m: float = 1.0):
-    """Mark the bins within ``half_width_m`` of any truth defect (either rail)."""
-    mask = np.zeros(len(chainage_m), dtype=bool)
-    if not Path(defects_csv).is_file():
-        return mask
-    rows = np.genfromtxt(defects_csv, delimiter=',', names=True, dtype=None, encoding='utf-8')
-    for x in np.atleast_1d(rows['chainage_m']) if rows.size else []:
-        mask |= np.abs(chainage_m - float(x)) <= half_width_m
-    return mask
