@@ -9,12 +9,11 @@
     # topics <name>/imu/data_raw (relative, remappable; REP 145 names).
     sensor_names: [""]            # e.g. [axlebox_1_left, axlebox_1_right, ...]
     sensor_topics: [""]           # e.g. [axlebox_1_left/imu/data_raw, ...]
-    sensor_frame_ids: [""]        # header.frame_id per sensor (informative)
+    sensor_frame_ids: [""]        # expected header.frame_id per sensor; others dropped, counted
     sensor_wheelsets: [0]         # 1..4 per sensor, leading wheelset first
     sensor_sides: [""]            # left / right per sensor, seen in the direction of travel
     odom_topic: odom              # nav_msgs/Odometry
-    input_queue_depth: 2000       # sensor-data QoS (best effort) with a deep queue
-    executor: single              # single, or events (rclpy's experimental EventsExecutor)
+    input_queue_depth: 2000       # Imu history (samples wait there between processing periods)
     chainage_source: distance     # distance: pose.pose.position.x; speed: integrate twist
     start_chainage_m: 0.0         # chainage of the odometry reference point at distance 0
     sampling_rate_hz: 1000.0      # nominal axle-box sampling rate

@@ -35,7 +35,6 @@ def main():
     """Run and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0)
-    parser.add_argument('--executor', default='single', choices=('single', 'events'))
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ.update(ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -52,8 +51,7 @@ def main():
         write_simulation(simulate(scenario), f'{tmp}/bag')
         node = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.ros.node', '--ros-args',
                                  '--params-file', str(ROOT / 'config' / 'node.yaml'),
-                                 '-p', 'scale_calibration:=false',
-                                 '-p', f'executor:={args.executor}'], env=env)
+                                 '-p', 'scale_calibration:=false'], env=env)
         rclpy.init()
         probe = rclpy.create_node('bench_probe')
         lags, diag, odom = [], {}, {'d': 0.0}
@@ -64,9 +62,13 @@ def main():
             lambda m: lags.append(odom['d'] + vehicle_offset - m.point.x),
             QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
 
+        p99_s = []
+
         def on_diag(msg):
             for s in msg.status:
                 diag[s.name] = {kv.key: kv.value for kv in s.values}
+                if s.name.endswith(': filter') and int(diag[s.name]['bins published']):
+                    p99_s.append(float(diag[s.name]['latency p99 (s)']))
         probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
         end = time.monotonic() + 15
         while not diag and time.monotonic() < end:
@@ -92,12 +94,14 @@ def main():
     print(f"\nnode CPU: {100 * (cpu1 - cpu0) / (wall1 - wall0):.1f} % of one core over "
           f'{wall1 - wall0:.1f} s of replay ({len(inputs)} sensors at 1 kHz)')
     print(f"processing latency: p50 {1e3 * float(filt.get('latency p50 (s)', 'nan')):.1f} ms, "
-          f"p99 {1e3 * float(filt.get('latency p99 (s)', 'nan')):.1f} ms")
+          f"p99 {1e3 * float(filt.get('latency p99 (s)', 'nan')):.1f} ms (last 10 s); worst "
+          f'p99 of any 10 s window {1e3 * max(p99_s, default=float("nan")):.1f} ms')
     lags = np.array(lags[len(lags) // 10:])
     print(f'bins final behind the leading wheelset: median {np.median(lags):.1f} m, '
           f'max {lags.max():.1f} m')
-    print(f'samples: {received} received of {expected} sent, {expected - received} lost in '
-          f'transport, {dropped} dropped by the node')
+    lost = sum(int(v.get('lost in transport', 0)) for v in inputs)
+    print(f'samples: {received} received of {expected} sent ({expected - received} missing; '
+          f'the node counted {lost} sequence gaps), {dropped} dropped by the node')
 
 
 if __name__ == '__main__':

@@ -97,7 +97,7 @@ def test_outputs_arrive_over_dds(dds_run):
         live = np.array(got[rail])
         assert len(live) > 5000
         assert np.all(np.diff(live[:, 0]) > 0)                 # increasing chainage
-    # Alerts arrive, latched, with the interface's keys (which ones: see the xfail below).
+    # Alerts arrive, latched, with the interface's keys (the weld: the test below).
     defects = [(s.name, {kv.key: kv.value for kv in s.values}) for s in got['defects']]
     assert defects and all(name in ('defect/left', 'defect/right') for name, _ in defects)
     keys = {'chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'score'}
@@ -107,10 +107,17 @@ def test_outputs_arrive_over_dds(dds_run):
     assert summary['defects_found'] >= 2
 
 
-@pytest.mark.xfail(reason='open defect (issue 6), intermittent: in some runs over DDS the live '
-                          'profile departs from the offline one (a mm spike near 74 m of the '
-                          'committed bag); fed in-process with per-sensor lags the same '
-                          'LiveEstimator matches offline to 1e-9', strict=False)
+def test_every_sample_arrives_and_none_is_lost(dds_run):
+    """The bag's 8 x 6001 Imu messages all reach the node, with no sequence gap."""
+    got, _, _ = dds_run
+    inputs = {s.name: {kv.key: kv.value for kv in s.values}
+              for s in got['diagnostics'][-1].status if ': input ' in s.name}
+    assert len(inputs) == 8
+    assert sum(int(v['received']) for v in inputs.values()) == 8 * 6001
+    assert all(int(v['lost in transport']) == 0 and int(v['wrong frame id']) == 0
+               for v in inputs.values())
+
+
 def test_live_profile_matches_offline_processing(dds_run):
     got, offline, _ = dds_run
     defects = [(s.name, {kv.key: kv.value for kv in s.values}) for s in got['defects']]

@@ -1,4 +1,4 @@
-"""Vectorised CDR encoding and decoding of ``sensor_msgs/Imu`` and ``nav_msgs/Odometry``.
+"""Vectorised CDR encoding and decoding of Imu, Odometry (bags, input) and PointStamped (output).
 
 ROS 2 serialises messages as CDR (XCDR1, little endian: the 4-byte header ``00 01 00 00``),
 each primitive aligned to its size counted from the end of that header. With a fixed
@@ -59,6 +59,18 @@ def odometry_dtype(frame_id: str, child_frame_id: str) -> np.dtype:
                      'itemsize': 4 + doubles + 680})
 
 
+@lru_cache(maxsize=16)
+def point_stamped_dtype(frame_id: str) -> np.dtype:
+    """Structured dtype of one CDR-encoded ``geometry_msgs/msg/PointStamped``."""
+    frame = frame_id.encode()
+    _, data_at, end = _string_field(8, frame)
+    doubles = _align(end, 8)
+    return np.dtype({'names': ['sec', 'nanosec', 'frame_len', 'frame', 'point'],
+                     'formats': ['<i4', '<u4', '<u4', f'S{len(frame) + 1}', ('<f8', 3)],
+                     'offsets': [o + 4 for o in (0, 4, 8, data_at, doubles)],
+                     'itemsize': 4 + doubles + 24})
+
+
 def _stamp(records: np.ndarray, stamp_ns: np.ndarray) -> None:
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
     records['sec'] = stamp_ns // 1_000_000_000
@@ -101,6 +113,25 @@ def encode_odometry(stamp_ns: np.ndarray, distance_m: np.ndarray, speed_mps: np.
     records['position'][:, 0] = distance_m
     records['orientation'][:, 3] = 1.0
     records['linear'][:, 0] = speed_mps
+    raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
+    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
+    return raw
+
+
+def encode_point_stamped(stamp_ns: int, x: np.ndarray, z: np.ndarray,
+                         frame_id: str) -> np.ndarray:
+    """Encode PointStamped messages sharing one stamp; (n, itemsize) uint8, ``point.y = 0``.
+
+    The node's output bins go out this way: thousands per second, each ~1 us here and through
+    ``Publisher.publish(bytes)`` against ~15 us for building and serialising a message object.
+    """
+    dtype = point_stamped_dtype(frame_id)
+    records = np.zeros(len(x), dtype=dtype)
+    _stamp(records, np.full(len(x), stamp_ns, dtype=np.int64))
+    records['frame_len'] = len(frame_id.encode()) + 1
+    records['frame'] = frame_id.encode()
+    records['point'][:, 0] = x
+    records['point'][:, 2] = z
     raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
     raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
     return raw

@@ -113,9 +113,10 @@ def _cmd_report(args) -> int:
 
 def _cmd_replay(args) -> int:
     from .ros.replay import replay
-    sent = replay(args.bag, rate=args.rate, loop=args.loop, clock=not args.no_clock,
-                  topics=args.topics)
-    print(f'replayed {sent} messages from {args.bag}', file=sys.stderr)
+    stats = replay(args.bag, rate=args.rate, loop=args.loop, clock=not args.no_clock,
+                   topics=args.topics, discovery_s=args.discovery_s)
+    print(f'replayed {stats.sent} messages from {args.bag}; at most '
+          f'{stats.max_late_s * 1e3:.1f} ms late', file=sys.stderr)
     return 0
 
 
@@ -201,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--loop', action='store_true', help='start again at the end')
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     p.add_argument('--topics', nargs='+', help='only these topics')
+    p.add_argument('--discovery-s', type=float, default=3.0,
+                   help='wait up to this long for every topic to have a subscriber before '
+                        'sending (default 3)')
     p.set_defaults(func=_cmd_replay)
 
     p = sub.add_parser('record', help='record topics into a rosbag2 MCAP bag')

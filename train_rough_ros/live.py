@@ -1,7 +1,7 @@
 """The live side of the estimator, without ROS: message buffering, grouping, faults, health.
 
 :class:`LiveEstimator` is what the node's callbacks and timer talk to. Callbacks only append
-``(stamp, value)`` to per-sensor buffers; :meth:`LiveEstimator.process` (the node's timer)
+``(stamp, value, arrival)`` to per-sensor buffers; :meth:`LiveEstimator.process` (the node's timer)
 groups the buffered samples into instants, drops late and duplicated ones, handles time
 jumps, and feeds complete batches to the shared :class:`~train_rough_ros.estimator.
 RoughnessEstimator` and the defect detectors. Offline processing uses the same estimator, so
@@ -61,7 +61,7 @@ class LiveEstimator:
                              duplicates=[0] * n)
         self._stamps: List[List[int]] = [[] for _ in range(n)]
         self._values: List[List[float]] = [[] for _ in range(n)]
-        self._arrival: List[float] = []
+        self._arrivals: List[List[float]] = [[] for _ in range(n)]
         self._odom: List[tuple] = []
         self._t0_ns: Optional[int] = None
         self._processed_ns = -np.iinfo(np.int64).max
@@ -78,14 +78,25 @@ class LiveEstimator:
 
     # ------------------------------------------------------------- callbacks
     def add_imu(self, sensor: int, stamp_ns: int, accel_z_mps2: float) -> None:
-        """Buffer one sample (called by the Imu callback; cheap)."""
-        self.health.received[sensor] += 1
-        if not np.isfinite(accel_z_mps2):
-            self.health.invalid[sensor] += 1
-            return
-        self._stamps[sensor].append(stamp_ns)
-        self._values[sensor].append(accel_z_mps2)
-        self._arrival.append(self.clock())
+        """Buffer one sample (its arrival time: now)."""
+        self.add_imu_batch(sensor, np.array([stamp_ns], np.int64), np.array([accel_z_mps2]))
+
+    def add_imu_batch(self, sensor: int, stamp_ns: np.ndarray, accel_z_mps2: np.ndarray,
+                      arrival_s: Optional[np.ndarray] = None) -> None:
+        """Buffer samples of one sensor; ``arrival_s``: when each reached the node (wall s).
+
+        NaN/inf readings are counted and dropped here; everything else waits for
+        :meth:`process`. Without ``arrival_s`` the samples arrived now.
+        """
+        n = len(stamp_ns)
+        self.health.received[sensor] += n
+        finite = np.isfinite(accel_z_mps2)
+        self.health.invalid[sensor] += n - int(finite.sum())
+        if arrival_s is None:
+            arrival_s = np.full(n, self.clock())
+        self._stamps[sensor].extend(np.asarray(stamp_ns)[finite].tolist())
+        self._values[sensor].extend(np.asarray(accel_z_mps2)[finite].tolist())
+        self._arrivals[sensor].extend(np.asarray(arrival_s)[finite].tolist())
 
     def add_odometry(self, stamp_ns: int, distance_m: float, speed_mps: float) -> None:
         """Buffer one odometry sample."""
@@ -98,10 +109,10 @@ class LiveEstimator:
         out = {'bins': {}, 'defects': []}
         stamps = [np.asarray(s, dtype=np.int64) for s in self._stamps]
         values = [np.asarray(v, dtype=float) for v in self._values]
-        arrivals = self._arrival
+        arrivals = [np.asarray(a, dtype=float) for a in self._arrivals]
         self._stamps = [[] for _ in stamps]
         self._values = [[] for _ in values]
-        self._arrival = []
+        self._arrivals = [[] for _ in arrivals]
         odom, self._odom = self._odom, []
         if odom:
             self._push_odometry(np.array(odom))
@@ -113,7 +124,7 @@ class LiveEstimator:
         for i, s in enumerate(stamps):
             if len(s):
                 self._watermark[i] = max(self._watermark[i], int(s.max()))
-        instants, table = self._group(stamps, values)
+        instants, table, arrived = self._group(stamps, values, arrivals)
         if self._t0_ns is None and len(instants):
             self._t0_ns = int(instants[0])
         # An instant is ready once every live sensor has delivered up to it (callbacks of
@@ -125,8 +136,8 @@ class LiveEstimator:
         if not flush and len(ready):
             last_ready = np.flatnonzero(~ready)
             cut = last_ready[0] if len(last_ready) else len(instants)
-            self._requeue(instants[cut:], table[cut:])
-            instants, table = instants[:cut], table[:cut]
+            self._requeue(instants[cut:], table[cut:], arrived[cut:])
+            instants, table, arrived = instants[:cut], table[:cut], arrived[:cut]
         if len(instants):
             self._processed_ns = int(instants[-1])
             self.health.last_sample_s = (instants[-1] - self._t0_ns) * 1e-9
@@ -143,8 +154,10 @@ class LiveEstimator:
                 for detector in self.detectors.values():
                     out['defects'] += detector.flush()
             self.health.defects += len(out['defects'])
-            if any(len(b.chainage_m) for b in bins.values()) and arrivals:
-                self.health.latencies_s.append(self.clock() - arrivals[-1])
+            if any(len(b.chainage_m) for b in bins.values()):
+                # The last instant processed completed the newest bins; it was complete when
+                # the last of its sensors' samples arrived.
+                self.health.latencies_s.append(self.clock() - np.nanmax(arrived[-1]))
                 del self.health.latencies_s[:-1000]
         return out
 
@@ -157,29 +170,33 @@ class LiveEstimator:
         self.health.odometry_late += self.estimator.counters.late_samples - before
         self.health.last_odometry_s = float(t_s[-1])
 
-    def _group(self, stamps, values):
-        """Instants from the per-sensor samples; late samples and duplicates counted, dropped."""
-        kept_s, kept_v = [], []
-        for i, (s, v) in enumerate(zip(stamps, values)):
+    def _group(self, stamps, values, arrivals):
+        """Instants from the per-sensor samples; late samples and duplicates counted, dropped.
+
+        Returns the instants (n,), the values (n, sensors) and their arrival times (n, sensors).
+        """
+        kept_s, kept_v, kept_a = [], [], []
+        for i, (s, v, a) in enumerate(zip(stamps, values, arrivals)):
             late = s <= self._processed_ns
             self.health.late[i] += int(late.sum())
-            s, v = s[~late], v[~late]
+            s, v, a = s[~late], v[~late], a[~late]
             order = np.argsort(s, kind='stable')
-            s, v = s[order], v[order]
+            s, v, a = s[order], v[order], a[order]
             unique = np.concatenate([[True], np.diff(s) > 0]) if len(s) else np.zeros(0, bool)
             self.health.duplicates[i] += int((~unique).sum())
             kept_s.append(s[unique])
             kept_v.append(v[unique])
+            kept_a.append(a[unique])
         tolerance = int(self.params.stamp_tolerance_s * 1e9)
-        return group_samples(kept_s, kept_v, tolerance)
+        instants, table = group_samples(kept_s, kept_v, tolerance)
+        return instants, table, group_samples(kept_s, kept_a, tolerance)[1]
 
-    def _requeue(self, instants: np.ndarray, table: np.ndarray) -> None:
-        now = self.clock()
+    def _requeue(self, instants: np.ndarray, table: np.ndarray, arrived: np.ndarray) -> None:
         for i in range(table.shape[1]):
             present = np.isfinite(table[:, i])
-            self._stamps[i] = list(instants[present]) + self._stamps[i]
-            self._values[i] = list(table[present, i]) + self._values[i]
-        self._arrival = [now] * int(np.isfinite(table).any(axis=1).sum()) + self._arrival
+            self._stamps[i] = instants[present].tolist() + self._stamps[i]
+            self._values[i] = table[present, i].tolist() + self._values[i]
+            self._arrivals[i] = arrived[present, i].tolist() + self._arrivals[i]
 
     def _drop_stale(self) -> None:
         """Give up samples that waited for odometry longer than ``odom_timeout_s``."""

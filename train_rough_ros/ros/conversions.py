@@ -1,39 +1,75 @@
 """Raw CDR <-> values for the node's hot paths, and the output messages.
 
-Callbacks subscribe with ``raw=True`` and read the few fields they need straight from the
-serialised bytes (about 1 us, against ~18 us for rclpy's deserialisation of an Imu).
+The node takes its inputs as serialised bytes (``raw=True``) and reads the few fields it needs
+straight from them (well under 1 us a message, against ~18 us for rclpy's deserialisation of
+an Imu); its output bins go out as bytes too (:func:`train_rough_ros.cdr.encode_point_stamped`).
 """
 import struct
-from typing import Dict, Tuple
+from typing import Dict, NamedTuple, Sequence, Tuple
+
+import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped
 
-from ..cdr import imu_dtype, odometry_dtype, _read_string
+from ..cdr import CDR_HEADER, odometry_dtype, _read_string
 
 _STAMP = struct.Struct('<iI')
 _DOUBLE = struct.Struct('<d')
 
 
-class ImuReader:
-    """Reads stamp and ``linear_acceleration.z`` of Imu messages of one frame-id length."""
+class ImuDecodeResult(NamedTuple):
+    """What :func:`decode_imu_batch` made of a batch of serialised Imu messages."""
 
-    def __init__(self):
-        self._layouts: Dict[int, Tuple[int, int]] = {}
+    stamp_ns: np.ndarray
+    accel_z_mps2: np.ndarray
+    undecodable: int                  # not little-endian CDR, or too short for an Imu
+    wrong_frame: int                  # decodable but ``header.frame_id`` is not the expected
 
-    def read(self, raw: bytes) -> Tuple[int, float, float]:
-        """Return ``(stamp_ns, accel_z_mps2, variance)`` of one serialised Imu."""
-        layout = self._layouts.get(len(raw))
-        if layout is None:
-            dtype = imu_dtype(_read_string(raw, 12)[0])
-            if dtype.itemsize != len(raw):
-                raise ValueError('not a sensor_msgs/msg/Imu in little-endian CDR')
-            layout = (dtype.fields['linear_acceleration'][1] + 16,
-                      dtype.fields['linear_acceleration_covariance'][1] + 64)
-            self._layouts[len(raw)] = layout
-        sec, nanosec = _STAMP.unpack_from(raw, 4)
-        return (sec * 1_000_000_000 + nanosec, _DOUBLE.unpack_from(raw, layout[0])[0],
-                _DOUBLE.unpack_from(raw, layout[1])[0])
+
+# In CDR an Imu is the header then 35 doubles (296 bytes) aligned to 8: once the frame id is
+# padded, the message length alone fixes where the doubles are.
+_IMU_DOUBLES_BYTES = 296
+_ACCEL_Z_FROM_END = _IMU_DOUBLES_BYTES - 200 - 16          # linear_acceleration.z
+_MIN_IMU_BYTES = 4 + 16 + _IMU_DOUBLES_BYTES                # empty frame id
+
+
+def decode_imu_batch(raws: Sequence[bytes], frame_id: str = '') -> ImuDecodeResult:
+    """Stamps and ``linear_acceleration.z`` of serialised Imu messages, vectorised.
+
+    Messages are grouped by length (one layout each) and read as one uint8 array per group,
+    ~0.2 us per message. With ``frame_id`` given, messages with another frame id are counted
+    and left out: a miswired sensor must not feed the wrong wheel.
+    """
+    stamps, values = [], []
+    undecodable = wrong = 0
+    expected = None
+    if frame_id:
+        text = frame_id.encode()
+        expected = np.frombuffer(struct.pack('<I', len(text) + 1) + text + b'\0', np.uint8)
+    by_length: Dict[int, list] = {}
+    for raw in raws:
+        by_length.setdefault(len(raw), []).append(raw)
+    header = np.frombuffer(CDR_HEADER, np.uint8)
+    for length, group in by_length.items():
+        if length < _MIN_IMU_BYTES or (length - 4) % 8:
+            undecodable += len(group)
+            continue
+        blocks = np.frombuffer(b''.join(group), np.uint8).reshape(len(group), length)
+        ok = (blocks[:, :4] == header).all(axis=1)
+        undecodable += int((~ok).sum())
+        if expected is not None:
+            same = np.zeros(len(group), bool) if 12 + len(expected) > length else \
+                (blocks[:, 12:12 + len(expected)] == expected).all(axis=1)
+            wrong += int((ok & ~same).sum())
+            ok &= same
+        blocks = blocks[ok]
+        sec_nsec = blocks[:, 4:12].copy().view('<u4')
+        stamps.append(sec_nsec[:, 0].astype(np.int64) * 1_000_000_000 + sec_nsec[:, 1])
+        at = length - _ACCEL_Z_FROM_END
+        values.append(blocks[:, at:at + 8].copy().view('<f8')[:, 0])
+    if not stamps:
+        return ImuDecodeResult(np.zeros(0, np.int64), np.zeros(0), undecodable, wrong)
+    return ImuDecodeResult(np.concatenate(stamps), np.concatenate(values), undecodable, wrong)
 
 
 class OdometryReader:
@@ -56,16 +92,6 @@ class OdometryReader:
         sec, nanosec = _STAMP.unpack_from(raw, 4)
         return (sec * 1_000_000_000 + nanosec, _DOUBLE.unpack_from(raw, layout[0])[0],
                 _DOUBLE.unpack_from(raw, layout[1])[0])
-
-
-def point(stamp, chainage_m: float, roughness_m: float, frame_id: str) -> PointStamped:
-    """One output bin: ``point.x`` chainage (m), ``point.z`` roughness (m)."""
-    msg = PointStamped()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.point.x = float(chainage_m)
-    msg.point.z = float(roughness_m)
-    return msg
 
 
 def status(name: str, level: int, message: str, values: Dict[str, object],

@@ -1,8 +1,9 @@
 """``roughness_node``: live rail roughness and defect alerts from axle-box Imu + Odometry.
 
 Subscribes (sensor-data QoS, raw CDR) to one ``sensor_msgs/Imu`` topic per axle-box sensor and
-to ``nav_msgs/Odometry``; a timer hands the buffered samples to the shared streaming
-estimator (:class:`train_rough_ros.live.LiveEstimator`) and publishes
+to ``nav_msgs/Odometry``; a timer takes the samples waiting in the Imu subscriptions, hands
+them to the shared streaming estimator (:class:`train_rough_ros.live.LiveEstimator`) and
+publishes
 
 * ``~/roughness/left``, ``~/roughness/right`` (``geometry_msgs/PointStamped``, reliable): one
   message per finished chainage bin, ``point.x`` chainage (m), ``point.z`` roughness (m);
@@ -12,11 +13,18 @@ estimator (:class:`train_rough_ros.live.LiveEstimator`) and publishes
 
 Parameters are declared with descriptors (``config/node.yaml`` documents each); a wrong one
 stops the node at start with one line.
+
+Why the Imu subscriptions have no callbacks: at 8 x 1 kHz, rclpy's executor costs ~60-80 us per
+message in Python, 50-90 % of a core, and falls behind in bursts. The Imu subscriptions
+therefore belong to a callback group that no executor runs (:class:`PolledGroup`); their
+messages wait in the DDS history (``input_queue_depth``) and the processing timer takes them
+all at once (~3 us each), with their reception time and publication sequence number, so
+transport losses are counted. Odometry (50-200 Hz) and the timers use the executor.
 """
 import sys
+import time
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import List
 
 import numpy as np
 
@@ -29,6 +37,22 @@ from ..vehicle import load_vehicle, Sensor
 
 NODE_NAME = 'roughness_node'
 _ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
+
+
+def _polled_group():
+    """Return a callback group whose members no executor runs (see the module doc)."""
+    from rclpy.callback_groups import CallbackGroup
+
+    class PolledGroup(CallbackGroup):
+        def can_execute(self, entity) -> bool:
+            return False
+
+        def beginning_execution(self, entity) -> bool:
+            return False
+
+        def ending_execution(self, entity) -> None:
+            pass
+    return PolledGroup()
 
 
 def _descriptor(description: str, read_only: bool = True):
@@ -53,7 +77,7 @@ class RoughnessNode:
             detector=self._detector_params(),
             hold_s=node.get_parameter('group_hold_s').value,
             odom_timeout_s=node.get_parameter('odom_timeout_s').value,
-            clock=lambda: node.get_clock().now().nanoseconds * 1e-9)
+            clock=time.time)                 # wall time, as the DDS reception stamps
         self._subscribe()
         self._advertise()
         self._last_diag = {}
@@ -76,15 +100,16 @@ class RoughnessNode:
         n.declare_parameter('sensor_topics', [''],
                             d('Imu topic per sensor; [""]: <name>/imu/data_raw'))
         n.declare_parameter('sensor_frame_ids', [''],
-                            d('expected header.frame_id per sensor; [""]: not checked'))
+                            d('expected header.frame_id per sensor (others are dropped and '
+                              'counted); [""]: not checked'))
         n.declare_parameter('sensor_wheelsets', [0],
                             d('wheelset (1..4) per sensor; [0]: the vehicle file\'s'))
         n.declare_parameter('sensor_sides', [''],
                             d('left/right per sensor; [""]: the vehicle file\'s'))
         n.declare_parameter('odom_topic', 'odom', d('nav_msgs/Odometry topic'))
-        n.declare_parameter('input_queue_depth', 2000, d('history depth of the input topics'))
-        n.declare_parameter('executor', 'single', d('single (SingleThreadedExecutor) or events '
-                                                    '(experimental EventsExecutor)'))
+        n.declare_parameter('input_queue_depth', 2000,
+                            d('history depth of the Imu topics: samples wait there between '
+                              'processing periods'))
         n.declare_parameter('odom_timeout_s', 1.0, d('samples wait this long for odometry'))
         n.declare_parameter('sampling_rate_hz', 1000.0, d('nominal axle-box sampling rate'))
         n.declare_parameter('max_speed_mps', 20.0,
@@ -157,25 +182,34 @@ class RoughnessNode:
         from rclpy.qos import qos_profile_sensor_data, QoSProfile
         from sensor_msgs.msg import Imu
         # Sensor-data QoS (best effort: matches best-effort and reliable publishers), with a
-        # deep queue: at 8 x 1 kHz a single-threaded executor falls behind in bursts and the
-        # default depth of 5 loses a third of the samples.
-        sensor_qos = QoSProfile(depth=self.node.get_parameter('input_queue_depth').value,
-                                reliability=qos_profile_sensor_data.reliability,
+        # history deep enough for the samples of a few processing periods.
+        depth = self.node.get_parameter('input_queue_depth').value
+        period_s = self.node.get_parameter('processing_period_s').value
+        if depth < 4 * period_s * self.live.fs_hz:
+            raise UserError(f'{NODE_NAME}: input_queue_depth {depth} holds less than 4 '
+                            f'processing periods of samples ({period_s} s at '
+                            f'{self.live.fs_hz:g} Hz)')
+        sensor_qos = QoSProfile(depth=depth, reliability=qos_profile_sensor_data.reliability,
                                 durability=qos_profile_sensor_data.durability)
-        from .conversions import ImuReader, OdometryReader
+        n_sensors = len(self.vehicle.sensors)
         topics = [t for t in self.node.get_parameter('sensor_topics').value if t]
-        if topics and len(topics) != len(self.vehicle.sensors):
-            raise UserError(f'{NODE_NAME}: sensor_topics has {len(topics)} entries for '
-                            f'{len(self.vehicle.sensors)} sensors')
-        topics = topics or [f'{s.name}/imu/data_raw' for s in self.vehicle.sensors]
-        self.topics = topics
-        self.readers: List[ImuReader] = []
+        frames = [f for f in self.node.get_parameter('sensor_frame_ids').value if f]
+        for name, values in (('sensor_topics', topics), ('sensor_frame_ids', frames)):
+            if values and len(values) != n_sensors:
+                raise UserError(f'{NODE_NAME}: {name} has {len(values)} entries for '
+                                f'{n_sensors} sensors')
+        self.topics = topics or [f'{s.name}/imu/data_raw' for s in self.vehicle.sensors]
+        self.frames = frames or [''] * n_sensors
+        group = _polled_group()
+        self.imu_subscriptions = [
+            self.node.create_subscription(Imu, topic, lambda _: None, sensor_qos, raw=True,
+                                          callback_group=group)
+            for topic in self.topics]
+        self.lost = [0] * n_sensors
+        self.wrong_frame = [0] * n_sensors
+        self._sequence = [0] * n_sensors
         self.bad_messages = 0
-        for i, topic in enumerate(topics):
-            reader = ImuReader()
-            self.readers.append(reader)
-            self.node.create_subscription(Imu, topic, self._imu_callback(i, reader),
-                                          sensor_qos, raw=True)
+        from .conversions import OdometryReader
         odom_reader = OdometryReader()
 
         def on_odometry(raw: bytes) -> None:
@@ -186,17 +220,35 @@ class RoughnessNode:
         self.node.create_subscription(Odometry, self.node.get_parameter('odom_topic').value,
                                       on_odometry, sensor_qos, raw=True)
 
-    def _imu_callback(self, index: int, reader):
-        live = self.live
-
-        def on_imu(raw: bytes) -> None:
-            try:
-                stamp_ns, accel, _ = reader.read(raw)
-            except ValueError:
-                self.bad_messages += 1
-                return
-            live.add_imu(index, stamp_ns, accel)
-        return on_imu
+    def _take_imu(self) -> None:
+        """Take every Imu message waiting in the subscriptions into the estimator's buffers."""
+        from sensor_msgs.msg import Imu
+        from .conversions import decode_imu_batch
+        for i, subscription in enumerate(self.imu_subscriptions):
+            raws, received_ns, sequence = [], [], []
+            with subscription.handle:
+                take = subscription.handle.take_message
+                while (taken := take(Imu, True)) is not None:
+                    raws.append(taken[0])
+                    received_ns.append(taken[1]['received_timestamp'])
+                    sequence.append(taken[1]['publication_sequence_number'] or 0)
+            if not raws:
+                continue
+            # Gaps in the publisher's sequence numbers: samples lost in transport or pushed
+            # out of a full history. A restarted publisher starts again at 1 (not a loss).
+            # Before the first message the count is unknown (the node may start late).
+            previous = [self._sequence[i]] if self._sequence[i] else []
+            steps = np.diff(np.array(previous + sequence, dtype=np.int64))
+            gaps = steps[(steps > 1) & (steps < 1_000_000)]
+            self.lost[i] += int((gaps - 1).sum())
+            self._sequence[i] = sequence[-1]
+            decoded = decode_imu_batch(raws, self.frames[i])
+            self.bad_messages += decoded.undecodable
+            self.wrong_frame[i] += decoded.wrong_frame
+            keep = len(decoded.stamp_ns)
+            arrival_s = np.array(received_ns[-keep:] if keep == len(raws) else
+                                 [received_ns[-1]] * keep, dtype=float) * 1e-9
+            self.live.add_imu_batch(i, decoded.stamp_ns, decoded.accel_z_mps2, arrival_s)
 
     def _advertise(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -214,18 +266,23 @@ class RoughnessNode:
     # ------------------------------------------------------------- timers
     def _process(self) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
-        from .conversions import defect_array, point
+        from ..cdr import encode_point_stamped
+        from .conversions import defect_array
+        self._take_imu()
         out = self.live.process()
-        stamp = self.node.get_clock().now().to_msg()
+        now = self.node.get_clock().now()
         frame = self.node.get_parameter('output_frame_id').value
         for rail, bins in out['bins'].items():
-            publisher = self.pub_bins[rail]
-            for x, r in zip(bins.chainage_m, bins.roughness_m):
-                if np.isfinite(r):
-                    publisher.publish(point(stamp, x, r, frame))
+            publish = self.pub_bins[rail].publish
+            finite = np.isfinite(bins.roughness_m)
+            if finite.any():
+                raw = encode_point_stamped(now.nanoseconds, bins.chainage_m[finite],
+                                           bins.roughness_m[finite], frame)
+                for row in raw:
+                    publish(row.tobytes())
         for defect in out['defects']:
             level = DiagnosticStatus.ERROR if defect.severe else DiagnosticStatus.WARN
-            self.pub_defects.publish(defect_array(stamp, defect, level))
+            self.pub_defects.publish(defect_array(now.to_msg(), defect, level))
             self.node.get_logger().warning(
                 f'defect: {defect.kind} on the {defect.rail} rail at {defect.chainage_m:.2f} m, '
                 f'{defect.depth_m * 1e3:.2f} mm deep, score {defect.score:.2f}')
@@ -248,7 +305,9 @@ class RoughnessNode:
                 'Frequency too low' if low else 'OK',
                 {'Actual frequency (Hz)': float(rates[i]), 'Target frequency (Hz)': nominal,
                  'topic': self.topics[i], 'received': h.received[i], 'invalid': h.invalid[i],
-                 'late': h.late[i], 'duplicates': h.duplicates[i]}, hardware_id=sensor.name))
+                 'late': h.late[i], 'duplicates': h.duplicates[i],
+                 'lost in transport': self.lost[i], 'wrong frame id': self.wrong_frame[i]},
+                hardware_id=sensor.name))
         silent = self.live.odometry_silent()
         statuses.append(status(
             f'{NODE_NAME}: odometry', DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
@@ -278,6 +337,8 @@ def main(argv=None) -> int:
     """Entry point of ``roughness_node`` (``ros2 run`` and the console script)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from .transport import use_packaged_profile
+    profile = use_packaged_profile()
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = rclpy.create_node(NODE_NAME)
     try:
@@ -287,19 +348,18 @@ def main(argv=None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         return 2
+    if profile:
+        node.get_logger().info(f'Fast DDS profile {profile} (deep shared-memory queue for the '
+                               'sensor rate; set FASTRTPS_DEFAULT_PROFILES_FILE to use yours)')
     try:
-        if node.get_parameter('executor').value == 'events':
-            # rclpy 7.1's EventsExecutor busy-loops in spin(); a spin_once loop works and
-            # costs less than half the CPU of the single-threaded one (ROS_NOTES.md).
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-            executor.add_node(node)
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            rclpy.spin(node)
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001
+        # SIGTERM shuts the context down from rclpy's signal handler; the executor may then
+        # fail building its wait set (RCLError) instead of raising ExternalShutdownException.
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -7,13 +7,16 @@
 """
 import importlib
 from pathlib import Path
+import queue
 import signal
 import sys
+import threading
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, Iterator, List, NamedTuple, Optional, Sequence
 
 from ..bag import _mcap_files, TopicData, write_bag
 from ..errors import UserError
+from .transport import use_packaged_profile
 
 
 def message_class(type_name: str):
@@ -32,47 +35,123 @@ def _messages(bag_dir):
                 yield message.log_time, channel.topic, schema.name, message.data
 
 
+def _topics(bag_dir) -> Dict[str, str]:
+    """Topic -> type name of every channel of the bag, from the files' summaries."""
+    from mcap.reader import make_reader
+    found: Dict[str, str] = {}
+    for path in _mcap_files(Path(bag_dir)):
+        with open(path, 'rb') as stream:
+            summary = make_reader(stream).get_summary()
+        if summary is None:
+            raise UserError(f'{path}: MCAP file without a summary (not finished?)')
+        for channel in summary.channels.values():
+            found[channel.topic] = summary.schemas[channel.schema_id].name
+    return found
+
+
+def _prefetched(bag_dir, batch: int = 500, ahead: int = 40) -> Iterator[list]:
+    """Batches of :func:`_messages`, read by a thread up to ``ahead`` batches in advance.
+
+    Decompressing one 16 MB chunk takes ~0.25 s; read inline, it stopped the replay that long,
+    and the catch-up burst of ~2000 messages overflowed the subscribers' transport queues
+    (best effort drops them). A reader thread keeps the publishing loop on time (the
+    decompression releases the GIL).
+    """
+    batches: 'queue.Queue' = queue.Queue(maxsize=ahead)
+    failure = []
+
+    def read() -> None:
+        try:
+            chunk = []
+            for message in _messages(bag_dir):
+                chunk.append(message)
+                if len(chunk) >= batch:
+                    batches.put(chunk)
+                    chunk = []
+            batches.put(chunk)
+        except Exception as exc:  # noqa: BLE001 - handed to the publishing thread
+            failure.append(exc)
+        finally:
+            batches.put(None)
+    threading.Thread(target=read, name='replay-reader', daemon=True).start()
+    while (chunk := batches.get()) is not None:
+        yield chunk
+    if failure:
+        raise failure[0]
+
+
+def _wait_for_subscribers(publishers, timeout_s: float) -> None:
+    """Wait until every publisher has a subscriber (then 1 s more) or ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(p.get_subscription_count() for p in publishers):
+            # Matched on the writer's side. A reader drops samples of writers it has not
+            # matched yet, and under load its side lagged by up to 0.8 s: wait for it too.
+            time.sleep(1.0)
+            return
+        time.sleep(0.02)
+
+
+class ReplayStats(NamedTuple):
+    """What a replay did: messages sent, and how late the latest one went out (s)."""
+
+    sent: int
+    max_late_s: float
+
+
 def replay(bag_dir, rate: float = 1.0, loop: bool = False, clock: bool = True,
-           topics: Optional[Sequence[str]] = None, node=None, max_loops: int = 0) -> int:
-    """Publish the bag; returns the number of messages sent. Runs until done or Ctrl-C."""
+           topics: Optional[Sequence[str]] = None, node=None, max_loops: int = 0,
+           discovery_s: float = 3.0) -> ReplayStats:
+    """Publish the bag; returns what was sent. Runs until done or Ctrl-C.
+
+    All publishers are created first and given up to ``discovery_s`` to match their
+    subscribers, so that no topic's first messages go out unheard.
+    """
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     if rate <= 0:
         raise UserError(f'--rate must be > 0, got {rate}')
-    list(_mcap_files(Path(bag_dir)))             # a clear error for a path that is not a bag
+    types = _topics(bag_dir)                # a clear error for a path that is not a bag
+    if topics:
+        missing = [t for t in topics if t not in types]
+        if missing:
+            raise UserError(f'{bag_dir}: no topic {missing[0]} in the bag')
+        types = {t: types[t] for t in topics}
     own = node is None
     if own:
+        use_packaged_profile()
         rclpy.init()
         node = rclpy.create_node('train_rough_replay')
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    publishers: Dict[str, object] = {}
+    publishers = {topic: node.create_publisher(message_class(kind), topic, qos)
+                  for topic, kind in types.items()}
     clock_pub = node.create_publisher(Clock, '/clock', 10) if clock else None
-    sent, loops = 0, 0
+    sent, loops, max_late_s = 0, 0, 0.0
     try:
+        _wait_for_subscribers(list(publishers.values()), discovery_s)
         while True:
             start_wall, start_bag, next_clock = time.monotonic(), None, 0
-            for log_time, topic, type_name, data in _messages(bag_dir):
-                if topics and topic not in topics:
-                    continue
-                if topic not in publishers:
-                    publishers[topic] = node.create_publisher(message_class(type_name), topic,
-                                                              qos)
-                if start_bag is None:
-                    start_bag = log_time
-                    time.sleep(0.5)               # let subscribers match the new publishers
-                    start_wall = time.monotonic()
-                due = start_wall + (log_time - start_bag) * 1e-9 / rate
-                delay = due - time.monotonic()
-                if delay > 0.002:
-                    time.sleep(delay)
-                if clock_pub is not None and log_time >= next_clock:
-                    msg = Clock()
-                    msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
-                    clock_pub.publish(msg)
-                    next_clock = log_time + 10_000_000
-                publishers[topic].publish(bytes(data))
-                sent += 1
+            for chunk in _prefetched(bag_dir):
+                for log_time, topic, _, data in chunk:
+                    publisher = publishers.get(topic)
+                    if publisher is None:
+                        continue
+                    if start_bag is None:
+                        start_bag, start_wall = log_time, time.monotonic()
+                    due = start_wall + (log_time - start_bag) * 1e-9 / rate
+                    delay = due - time.monotonic()
+                    if delay > 0.002:
+                        time.sleep(delay)
+                    else:
+                        max_late_s = max(max_late_s, -delay)
+                    if clock_pub is not None and log_time >= next_clock:
+                        msg = Clock()
+                        msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
+                        clock_pub.publish(msg)
+                        next_clock = log_time + 10_000_000
+                    publisher.publish(bytes(data))
+                    sent += 1
             loops += 1
             if not loop or (max_loops and loops >= max_loops):
                 break
@@ -82,7 +161,7 @@ def replay(bag_dir, rate: float = 1.0, loop: bool = False, clock: bool = True,
         if own:
             node.destroy_node()
             rclpy.try_shutdown()
-    return sent
+    return ReplayStats(sent, max_late_s)
 
 
 def record(out_dir, topics: Sequence[str], duration_s: float = 0.0,
@@ -93,6 +172,7 @@ def record(out_dir, topics: Sequence[str], duration_s: float = 0.0,
     out_dir = Path(out_dir)
     if (out_dir / 'metadata.yaml').exists():
         raise UserError(f'{out_dir}: a bag is already there')
+    use_packaged_profile()
     rclpy.init()
     node = rclpy.create_node('train_rough_record')
     stamps: Dict[str, List[int]] = {t: [] for t in topics}
