@@ -1,11 +1,11 @@
 """Benchmark: reduced vs full model, steady-state vs time-varying DKF, on one bag.
 
-Usage: python scripts/bench_estimator.py [--bag BAG_DIR] [--repeat 3]
+Usage: python scripts/bench_estimator.py [--bag BAG_DIR] [--repeat 5]
 
 Without --bag the default scenario is simulated into a temporary folder first. Prints, per
 variant: the filter's cost per sample (the DKF alone, best of --repeat), the real-time factor
-of the whole offline run (read + estimate + write, best of --repeat), the accuracy against the
-bag's truth, and the reduced/full speed ratios (the seed study: 4.7x).
+of the whole offline run (read + estimate + detect + write, best and median of --repeat), the
+accuracy against the bag's truth, and the reduced/full speed ratios (the seed study: 4.7x).
 """
 import argparse
 from dataclasses import replace
@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from train_rough_ros.estimator import RoughnessEstimator
+from train_rough_ros.estimator import filter_model, RoughnessEstimator
 from train_rough_ros.params import load_params
 from train_rough_ros.paths import config_path
 from train_rough_ros.preprocess import BiasRemover
@@ -43,7 +43,7 @@ def main():
     """Run the variants and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--bag')
-    parser.add_argument('--repeat', type=int, default=3)
+    parser.add_argument('--repeat', type=int, default=5)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         bag = args.bag
@@ -58,25 +58,29 @@ def main():
             for kind in ('steady_state', 'time_varying'):
                 params = replace(base, model=model, filter=kind)
                 us = _filter_us_per_sample(bag, vehicle, params, args.repeat)
-                best, summary = np.inf, None
+                times, summary = [], None
                 for _ in range(args.repeat if kind == 'steady_state' else 1):
+                    filter_model.cache_clear()     # every run builds its model, as the CLI
                     summary = process_bag(bag, vehicle, f'{tmp}/out', params, figure=False)
-                    best = min(best, summary['processing_s'])
-                rows[(model, kind)] = (us, summary['duration_s'] / best, summary)
+                    times.append(summary['processing_s'])
+                rows[(model, kind)] = (us, summary['duration_s'] / min(times),
+                                       summary['duration_s'] / float(np.median(times)), summary)
         print(f"\nbag {bag}: {summary['samples']} samples x {summary['sensors']} sensors, "
               f"{summary['duration_s']:.1f} s\n")
-        print(f"{'model':8} {'filter':13} {'states':>6} {'us/sample':>10} {'RTF':>7} "
-              f"{'corr L':>7} {'corr R':>7} {'max dL (dB)':>11}")
-        for (model, kind), (us, rtf, s) in rows.items():
+        print(f"{'model':8} {'filter':13} {'states':>6} {'us/sample':>10} {'RTF best':>8} "
+              f"{'median':>7} {'corr L':>7} {'corr R':>7} {'max dL (dB)':>11}")
+        for (model, kind), (us, rtf, rtf_median, s) in rows.items():
             acc = s['accuracy']
-            print(f"{model:8} {kind:13} {s['model_states']:6d} {us:10.2f} {rtf:7.1f} "
+            print(f"{model:8} {kind:13} {s['model_states']:6d} {us:10.2f} {rtf:8.1f} "
+                  f"{rtf_median:7.1f} "
                   f"{acc['left']['correlation']:7.4f} {acc['right']['correlation']:7.4f} "
                   f"{max(a['max_abs_level_error_db'] for a in acc.values()):11.2f}")
         for kind in ('steady_state', 'time_varying'):
             ratio = rows[('full', kind)][0] / rows[('reduced', kind)][0]
             print(f'reduced/full speed ratio, {kind} filter: {ratio:.2f}x')
-        print('RTF: data seconds per wall second of `process` (read + estimate + write); '
-              'time-varying RTF from one run')
+        print('RTF: data seconds per wall second of `process` (read, model, estimate, detect, '
+              'write; best and median of --repeat runs, time-varying: one run); the one-time '
+              f"start-up (numba loading the filter loop, ~{summary['startup_s']:.2f} s) apart")
 
 
 if __name__ == '__main__':

@@ -173,8 +173,11 @@ def decode_odometry(messages) -> Dict[str, np.ndarray]:
 
 
 def gather(buf: np.ndarray, starts: np.ndarray, size: int) -> np.ndarray:
-    """Bytes ``buf[s:s + size]`` for every ``s`` in ``starts``, as a (n, size) uint8 array."""
-    return buf[starts[:, None] + np.arange(size)]
+    """Bytes ``buf[s:s + size]`` for every ``s`` in ``starts``, as a (n, size) uint8 array.
+
+    A gather over a sliding-window view: one index per message, not one per byte.
+    """
+    return np.lib.stride_tricks.sliding_window_view(buf, size)[starts]
 
 
 class MessageRefs:
@@ -229,14 +232,12 @@ def _decode(messages, dtype_of, fields_of) -> Dict[str, np.ndarray]:
         if dtype.itemsize != ref.size:
             raise ValueError('message length does not match its layout')
         wanted = fields_of(dtype)
-        offsets = [4] + list(wanted.values())            # the stamp: sec, nanosec
-        picked = np.concatenate([np.arange(o, o + 8) for o in offsets])
-        raw = ref.buf[ref.starts[:, None] + picked].reshape(len(ref), len(offsets), 8)
-        stamps = raw[:, 0].copy().view('<u4')
+        stamps = gather(ref.buf, ref.starts + 4, 8).view('<u4')    # sec, nanosec
         columns.setdefault('stamp_ns', []).append(
             stamps[:, 0].astype(np.int64) * 1_000_000_000 + stamps[:, 1])
-        for k, name in enumerate(wanted, start=1):
-            columns.setdefault(name, []).append(raw[:, k].copy().view('<f8')[:, 0])
+        for name, offset in wanted.items():
+            columns.setdefault(name, []).append(
+                gather(ref.buf, ref.starts + offset, 8).view('<f8')[:, 0])
         frames.append(_read_string(head, 12)[0])
         if 'child' in dtype.names:
             children.append(_read_string(head, _read_string(head, 12)[1])[0])

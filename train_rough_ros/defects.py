@@ -81,6 +81,12 @@ def _template(length: float, bin_m: float, taps: np.ndarray, slope: bool) -> np.
     return shaped / np.dot(shaped, shaped)                    # a = <r, t> / <t, t>
 
 
+def _mad(history: np.ndarray) -> np.ndarray:
+    """Robust spread (1.4826 x median absolute deviation) along the last axis."""
+    centred = history - np.median(history, axis=-1, keepdims=True)
+    return 1.4826 * np.median(np.abs(centred), axis=-1)
+
+
 class _Path:
     """Matched filters of one path: amplitudes and their trailing robust spread."""
 
@@ -106,18 +112,20 @@ class _Path:
         self.amplitude = np.concatenate([self.amplitude, np.array(new)], axis=1)
         if not self.spread:
             return
-        sigma = np.empty((len(self.kernels), count))
-        for j in range(start, start + count, self.block):
-            stop = min(j + self.block, start + count)
-            lo = max(0, j - self.background)
-            if j - lo < self.min_background:
-                spread = np.full(len(self.kernels), np.inf)   # too little background yet
-            else:
-                # Neighbouring bins are strongly correlated: every 4th is as good and 4x cheaper.
-                history = self.amplitude[:, lo - self.offset:j - self.offset:4]
-                centred = history - np.median(history, axis=1, keepdims=True)
-                spread = 1.4826 * np.median(np.abs(centred), axis=1)
-            sigma[:, j - start:stop - start] = spread[:, None]
+        blocks = np.arange(start, start + count, self.block)
+        spreads = np.full((len(self.kernels), len(blocks)), np.inf)  # too little background
+        # Neighbouring bins are strongly correlated: every 4th is as good and 4x cheaper.
+        full = blocks >= self.background
+        steps = np.arange(0, self.background, 4)
+        ready = np.flatnonzero(full)
+        for group in np.array_split(ready, max(1, len(ready) // 16)) if len(ready) else []:
+            # Same-length windows: one median per group of blocks (groups stay in cache).
+            index = blocks[group, None] - self.background - self.offset + steps
+            spreads[:, group] = _mad(self.amplitude[:, index])
+        for b in np.flatnonzero(~full & (blocks >= self.min_background)):
+            history = self.amplitude[:, -self.offset:blocks[b] - self.offset:4]
+            spreads[:, b] = _mad(history)
+        sigma = np.repeat(spreads, self.block, axis=1)[:, :count]
         self.sigma = np.concatenate([self.sigma, sigma], axis=1)
 
     def forget_before(self, index: int) -> None:

@@ -140,12 +140,19 @@ def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 
     errors = [error_db(scale)[0] for scale in scales]
     best = int(np.argmin(errors))
     lo, hi = scales[max(best - 1, 0)], scales[min(best + 1, len(scales) - 1)]
-    for _ in range(10):   # golden-section refinement between the neighbours
-        m1, m2 = lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo)
-        if error_db(m1)[0] < error_db(m2)[0]:
-            hi = m2
+    # Golden-section refinement between the neighbours, one new evaluation per step.
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    m1, m2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
+    e1, e2 = error_db(m1)[0], error_db(m2)[0]
+    for _ in range(10):
+        if e1 < e2:
+            hi, m2, e2 = m2, m1, e1
+            m1 = hi - ratio * (hi - lo)
+            e1 = error_db(m1)[0]
         else:
-            lo = m1
+            lo, m1, e1 = m1, m2, e2
+            m2 = lo + ratio * (hi - lo)
+            e2 = error_db(m2)[0]
     return error_db(0.5 * (lo + hi))[1]
 
 
@@ -176,11 +183,9 @@ def frequency_response(ss: StateSpace, f_hz) -> np.ndarray:
         points = 2j * np.pi * f_hz
     else:
         points = np.exp(2j * np.pi * f_hz * ss.dt_s)
-    n = ss.n_states
-    out = np.empty((len(f_hz), ss.C.shape[0], ss.B.shape[1]), dtype=complex)
-    for k, point in enumerate(points):
-        out[k] = ss.C @ np.linalg.solve(point * np.eye(n) - ss.A, ss.B) + ss.D
-    return out
+    pencils = points[:, None, None] * np.eye(ss.n_states) - ss.A       # (n_f, n, n)
+    return ss.C @ np.linalg.solve(pencils, np.broadcast_to(ss.B, (len(points),) + ss.B.shape)) \
+        + ss.D
 
 
 def _check_continuous(ss: StateSpace, fs_hz: float) -> None:

@@ -45,6 +45,14 @@ def _lti_run(F, drive, z, n_state, out):
     return z
 
 
+def warm_up() -> None:
+    """Load the compiled filter loop now (from numba's cache: ~0.2 s on its first call).
+
+    Offline processing does it while the bag is read, the node before its first sample.
+    """
+    _lti_run(np.eye(2), np.zeros((1, 2)), np.zeros(2), 1, np.empty((1, 1)))
+
+
 @dataclass(frozen=True)
 class Covariances:
     """Noise covariances of the DKF (diagonal): per-input ``Q_p``, scalar ``Q_x``, ``R``."""

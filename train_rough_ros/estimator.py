@@ -8,7 +8,8 @@ axle-box samples in any chunking, get back the bins of fused roughness that beca
                        └──► per-wheel grid ──► fusion per rail ──► FIR band-pass ──► bins
 """
 from dataclasses import dataclass
-from typing import Dict, List, Optional
+from functools import lru_cache
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from scipy import signal
@@ -59,6 +60,23 @@ def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,
     return max(speed / (0.32 * fs_hz), 3 * params.bin_m)
 
 
+@lru_cache(maxsize=8)
+def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str,
+                 inputs: Tuple[int, ...]):
+    """The linear model (``full`` or ``reduced``) and its discrete state space at ``fs_hz``.
+
+    Memoised: the prewarped discretisation searches the bearing stiffness (~0.1 s), and
+    ``tune``, the tests and :func:`train_rough_ros.process.process_bag` (which starts it while
+    the bag is being read) ask for the same model again.
+    """
+    full = mdl.full_model(vehicle)
+    linear = full if model == 'full' else mdl.reduced_model(full)
+    ss = discrete_model(linear, fs_hz, discretization, list(inputs))
+    for matrix in (ss.A, ss.B, ss.C, ss.D):
+        matrix.setflags(write=False)        # shared by every estimator that asks for it
+    return linear, ss
+
+
 class RoughnessEstimator:
     """Streaming DKF roughness estimation for one vehicle (see module docstring)."""
 
@@ -66,10 +84,9 @@ class RoughnessEstimator:
                  r_mps2_sq: Optional[float] = None, max_speed_mps: Optional[float] = None,
                  keep_history: bool = False, stream_output: bool = True):
         self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
-        full = mdl.full_model(vehicle)
-        self.linear_model = full if params.model == 'full' else mdl.reduced_model(full)
         self.inputs = [s.axle_box_index for s in vehicle.sensors]
-        self.ss = discrete_model(self.linear_model, fs_hz, params.discretization, self.inputs)
+        self.linear_model, self.ss = filter_model(vehicle, params.model, fs_hz,
+                                                  params.discretization, tuple(self.inputs))
         r = params.r_mps2_sq or r_mps2_sq or params.default_r_mps2_sq
         self.covariances = Covariances(q_p=np.full(len(self.inputs), params.q_p_m2),
                                        q_x=params.q_x, r=np.full(len(vehicle.sensors), r))
@@ -260,11 +277,10 @@ class RoughnessEstimator:
         lo = int(np.floor((self._calib_done_m - self.origin_m) / self.params.bin_m))
         hi = int(np.floor((trailing - self.origin_m) / self.params.bin_m))
         margin = len(self.taps) // 2
-        profiles = {}
-        for w, grid in self._calib.items():
-            segment = grid.get(lo - margin, hi + margin)
-            profiles[w] = apply_bandpass(segment, self.taps)[margin:-margin]
-        estimate = self.calibrator.update(profiles)
+        wheels = list(self._calib)
+        segments = np.array([self._calib[w].get(lo - margin, hi + margin) for w in wheels])
+        filtered = apply_bandpass(segments, self.taps)[:, margin:-margin]   # all in one go
+        estimate = self.calibrator.update(dict(zip(wheels, filtered)))
         if estimate is not None:
             self.scale_error = estimate
             self.scale_history.append((float(x_raw_latest), float(estimate)))

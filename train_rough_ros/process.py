@@ -5,7 +5,6 @@ temporary folder first and moved in place at the end, so a failed run leaves no 
 looks complete).
 """
 from dataclasses import asdict
-import io
 import json
 from pathlib import Path
 import shutil
@@ -16,6 +15,7 @@ from typing import Callable, Dict, Optional
 import numpy as np
 
 from .bag import imu_topic, read_bag
+from .dkf import warm_up
 from .errors import UserError
 from .estimator import Bins, RoughnessEstimator
 from .defects import (Defect, defect_scores, defect_zones, DetectorParams, detect,
@@ -61,14 +61,21 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                 section_m: float = 100.0) -> Dict:
     """Run the estimator over a bag and write the outputs; returns the summary."""
     detector_params = detector_params or DetectorParams()
+    # One-time start-up, like the imports: numba loads the compiled filter loop (~0.2 s).
+    # Timed apart (startup_s) so that realtime_factor is the processing's throughput.
+    t_startup = time.perf_counter()
+    warm_up()
+    startup_s = time.perf_counter() - t_startup
     t_start = time.perf_counter()
+    stages = _Stages()
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
     instants_ns, table, bag, invalid = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
+    stages.done('read')
     if len(instants_ns) < 1000:
         raise UserError(f'{bag_dir}: only {len(instants_ns)} samples, too short to process')
     t0_ns = int(instants_ns[0])
     t_s = (instants_ns - t0_ns) * 1e-9
-    fs_hz = 1.0 / float(np.median(np.diff(t_s)))
+    fs_hz = _rounded_rate_hz(1.0 / float(np.median(np.diff(t_s))))
     variances = [bag.imu[imu_topic(s.name)].variance_mps2_sq for s in vehicle.sensors]
     r_from_bag = float(np.mean(variances)) if all(variances) else None
     odom = bag.odom
@@ -77,6 +84,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     estimator = RoughnessEstimator(vehicle, params, fs_hz, r_mps2_sq=r_from_bag,
                                    max_speed_mps=max_speed, keep_history=True,
                                    stream_output=not params.scale_calibration)
+    stages.done('model')
     estimator.push_odometry(odom_t, odom.distance_m, odom.speed_mps)
     estimator.counters.invalid_values += invalid
     streamed = {rail: [] for rail in estimator.rails}
@@ -88,16 +96,19 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
             progress(stop / len(t_s))
     _collect(streamed, estimator.finish())
     filter_s = time.perf_counter() - t_filter
+    stages.done('filter')
     final = estimator.rebinned() if params.scale_calibration else {
         rail: Bins(np.concatenate([b.chainage_m for b in parts]),
                    np.concatenate([b.roughness_m for b in parts]))
         for rail, parts in streamed.items()}
+    stages.done('rebin')
     tmp = out_dir.with_name(out_dir.name + '.partial')
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
         grid = write_roughness_csv(tmp / 'roughness.csv', final, params.bin_m)
+        stages.done('write')
         # The two rails' detectors are independent and numpy/scipy release the GIL.
         from concurrent.futures import ThreadPoolExecutor
         with ThreadPoolExecutor(max_workers=2) as pool:
@@ -107,6 +118,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
         defects = [d for per_rail in found for d in per_rail]
         defects.sort(key=lambda d: d.chainage_m)
         write_defects_csv(tmp / 'defects.csv', defects)
+        stages.done('detect')
         duration = float(t_s[-1] - t_s[0])
         processing = time.perf_counter() - t_start    # read, estimate, detect, write
         summary = {
@@ -117,9 +129,11 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
             'duration_s': round(duration, 3),
             'sampling_rate_hz': round(fs_hz, 3),
             'processing_s': round(processing, 3),
+            'startup_s': round(startup_s, 3),
             'filter_s': round(filter_s, 3),
             'realtime_factor': round(duration / processing, 1),
             'filter_realtime_factor': round(duration / filter_s, 1),
+            'stages_s': stages.seconds,
             'model': params.model,
             'model_states': int(estimator.ss.n_states),
             'filter': params.filter,
@@ -185,6 +199,27 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     return summary
 
 
+def _rounded_rate_hz(fs_hz: float) -> float:
+    """Round the sampling rate to 9 digits: 1 kHz in ns stamps gives 999.9999999999998 or 1000.
+
+    One value for one rate keeps :func:`~train_rough_ros.estimator.filter_model`'s cache useful.
+    """
+    return float(f'{fs_hz:.9g}') if fs_hz > 0 else fs_hz
+
+
+class _Stages:
+    """Wall time of each stage of :func:`process_bag` (``summary.json: stages_s``)."""
+
+    def __init__(self):
+        self.seconds: Dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def done(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = round(now - self._last, 4)
+        self._last = now
+
+
 def _collect(streamed, bins: Dict[str, Bins]) -> None:
     for rail, b in bins.items():
         streamed[rail].append(b)
@@ -205,12 +240,12 @@ def write_roughness_csv(path: Path, bins: Dict[str, Bins], bin_m: float) -> Dict
             index = np.round((bins[rail].chainage_m - first) / bin_m).astype(int)
             column[index] = bins[rail].roughness_m
         grid[f'{rail}_m'] = column
-    text = io.StringIO()
-    np.savetxt(text, np.column_stack([grid['chainage_m'], grid['left_m'], grid['right_m']]),
-               fmt=['%.3f', '%.4e', '%.4e'], delimiter=',')
+    # One format over all values: ~2.5x faster than np.savetxt's row-by-row loop.
+    values = np.column_stack([grid['chainage_m'], grid['left_m'], grid['right_m']])
+    text = ('%.3f,%.4e,%.4e\n' * n) % tuple(values.ravel().tolist())
     with open(path, 'w', encoding='utf-8') as stream:
         stream.write('chainage_m,left_m,right_m\n')
-        stream.write(text.getvalue().replace('nan', ''))     # empty cell: rail not estimated
+        stream.write(text.replace('nan', ''))                # empty cell: rail not estimated
     return grid
 
 

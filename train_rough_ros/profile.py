@@ -30,11 +30,16 @@ def bandpass_taps(bin_m: float, longest_m: float, shortest_m: float,
 
 
 def apply_bandpass(profile_m: np.ndarray, taps: np.ndarray) -> np.ndarray:
-    """Zero-phase band-pass of a whole profile (NaNs as zeros; NaN stays NaN)."""
+    """Zero-phase band-pass of a profile, or of each row of a 2-D array of profiles.
+
+    NaNs count as zeros and stay NaN.
+    """
     half = len(taps) // 2
     valid = np.isfinite(profile_m)
-    padded = np.concatenate([np.zeros(half), np.where(valid, profile_m, 0.0), np.zeros(half)])
-    out = signal.fftconvolve(padded, taps, mode='valid')
+    pad = np.zeros(profile_m.shape[:-1] + (half,))
+    padded = np.concatenate([pad, np.where(valid, profile_m, 0.0), pad], axis=-1)
+    out = signal.fftconvolve(padded, np.reshape(taps, (1,) * (padded.ndim - 1) + (-1,)),
+                             mode='valid', axes=-1)
     return np.where(valid, out, np.nan)
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..defects import DetectorParams
+from ..dkf import warm_up
 from ..errors import UserError
 from ..live import LiveEstimator
 from ..params import EstimatorParams, params_from_dict
@@ -78,6 +79,7 @@ class RoughnessNode:
             hold_s=node.get_parameter('group_hold_s').value,
             odom_timeout_s=node.get_parameter('odom_timeout_s').value,
             clock=time.time)                 # wall time, as the DDS reception stamps
+        warm_up()                     # the compiled filter, before the first sample arrives
         self._subscribe()
         self._advertise()
         self._last_diag = {}
