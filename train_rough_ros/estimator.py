@@ -63,7 +63,7 @@ def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,
 @lru_cache(maxsize=8)
 def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str,
                  inputs: Tuple[int, ...]):
-    """The linear model (``full`` or ``reduced``) and its discrete state space at ``fs_hz``.
+    """Return the linear model (``full`` or ``reduced``) and its discrete state space.
 
     Memoised: the prewarped discretisation searches the bearing stiffness (~0.1 s), and
     ``tune``, the tests and :func:`train_rough_ros.process.process_bag` (which starts it while
