@@ -80,7 +80,7 @@ def main():
             print(f'reduced/full speed ratio, {kind} filter: {ratio:.2f}x')
         print('RTF: data seconds per wall second of `process` (read, model, estimate, detect, '
               'write; best and median of --repeat runs, time-varying: one run); the one-time '
-              f"start-up (numba loading the filter loop, ~{summary['startup_s']:.2f} s) apart")
+              'start-up (numba loading the filter loop, ~0.15 s once per process) apart')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,92 @@
+"""Figure: squats at 20 and 30 m/s, the profile the wheel rides on against the estimate.
+
+Writes ``docs/squats_by_speed.png`` (the README's detection-limit figure):
+python scripts/figure_squats.py [--out docs/squats_by_speed.png]
+
+Simulates the ``default`` (20 m/s) and ``fast`` (30 m/s) scenarios (same rails, same defects),
+processes both, and plots +-0.6 m around each squat: the wheel-contact truth, the truth
+band-limited like the estimate, the estimate, and whether the detector reported it.
+"""
+import argparse
+import csv
+import tempfile
+
+import matplotlib
+import numpy as np
+
+from train_rough_ros.defects import read_truth_defects
+from train_rough_ros.evaluate import load_profile_csv
+from train_rough_ros.params import load_params
+from train_rough_ros.paths import config_path
+from train_rough_ros.process import process_bag
+from train_rough_ros.profile import apply_bandpass, bandpass_taps
+from train_rough_ros.sim.output import write_simulation
+from train_rough_ros.sim.scenario import load_scenario
+from train_rough_ros.sim.simulate import simulate
+from train_rough_ros.vehicle import load_vehicle
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402 - after the backend is chosen
+
+
+def _run(name: str, tmp: str):
+    bag, out = f'{tmp}/{name}', f'{tmp}/{name}_out'
+    print(f'simulating and processing {name} ...', flush=True)
+    write_simulation(simulate(load_scenario(name)), bag)
+    summary = process_bag(bag, load_vehicle(f'{bag}/truth/vehicle.yaml'), out,
+                          load_params(config_path('estimator.yaml')), figure=False)
+    estimate = np.genfromtxt(f'{out}/roughness.csv', delimiter=',', skip_header=1)
+    with open(f'{out}/defects.csv', encoding='utf-8') as stream:
+        found = list(csv.DictReader(stream))
+    return (summary, estimate, load_profile_csv(f'{bag}/truth/contact_roughness.csv'),
+            read_truth_defects(f'{bag}/truth/defects.csv'), found)
+
+
+def main():
+    """Simulate, process, plot."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--out', default='docs/squats_by_speed.png')
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = {name: _run(name, tmp) for name in ('default', 'fast')}
+    squats = [d for d in runs['default'][3] if d['kind'] == 'squat']
+    fig, axes = plt.subplots(len(runs), len(squats), figsize=(3.2 * len(squats), 5.6),
+                             sharex=True, squeeze=False)
+    for row, (name, (summary, estimate, truth, _, found)) in enumerate(runs.items()):
+        shortest, longest = summary['identifiable_band_m']
+        taps = bandpass_taps(0.01, longest, shortest)
+        speed = 20.0 if name == 'default' else 30.0
+        for col, squat in enumerate(squats):
+            ax = axes[row, col]
+            rail, x0 = squat['rail'], squat['chainage_m']
+            near = np.abs(truth['chainage_m'] - x0) < 5.0
+            limited = apply_bandpass(truth[f'{rail}_m'][near], taps)
+            window = np.abs(truth['chainage_m'][near] - x0) < 0.6
+            xt = truth['chainage_m'][near][window] - x0
+            ax.plot(xt, 1e3 * truth[f'{rail}_m'][near][window], color='0.6', lw=1,
+                    label='wheel-contact truth')
+            ax.plot(xt, 1e3 * limited[window], 'k--', lw=1, label='truth in the band')
+            close = np.abs(estimate[:, 0] - x0) < 0.6
+            ax.plot(estimate[close, 0] - x0, 1e3 * estimate[close, 1 if rail == 'left' else 2],
+                    color='tab:red', lw=1.2, label='estimate')
+            hit = any(f['rail'] == rail and abs(float(f['chainage_m']) - x0) < 1.0
+                      and f['kind'] == 'squat' for f in found)
+            ax.set_title(f"{speed:.0f} m/s: {squat['length_m'] * 100:.0f} cm, "
+                         f"{squat['depth_m'] * 1e3:.1f} mm, {rail}\n"
+                         f"{'found' if hit else 'missed'} (band from {shortest * 100:.1f} cm)",
+                         fontsize=8, color='black' if hit else 'tab:red')
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel('roughness (mm)')
+            if row == len(runs) - 1:
+                ax.set_xlabel('chainage from the squat (m)')
+    axes[0, 0].legend(fontsize=7, loc='lower left')
+    fig.suptitle('Squats on ISO 3095 - 6 dB rails, 1 kHz: at 30 m/s the band ends at '
+                 'v/(0.32 fs) = 9.4 cm (Nyquist 2v/fs = 6 cm)', fontsize=9)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=110)
+    print(f'wrote {args.out}')
+
+
+if __name__ == '__main__':
+    main()
