@@ -34,4 +34,15 @@ print('colcon check: imports from', train_rough_ros.__file__)
 print('colcon check: default vehicle', default_vehicle_path())
 PY
 "$ws/install/train_rough_ros/lib/train_rough_ros/train-rough" model >/dev/null
+# The node from the install space with the installed parameter file (and DDS profile), for a
+# few seconds, stopped with Ctrl-C.
+node_log="$ws/node.log"
+ROS_DOMAIN_ID=231 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST timeout -s INT 10 \
+  "$ws/install/train_rough_ros/lib/train_rough_ros/roughness_node" \
+  --ros-args --params-file "$share/config/node.yaml" >"$node_log" 2>&1 || true
+grep -q "sensors on" "$node_log" || { cat "$node_log"; echo "node did not start"; exit 1; }
+grep -q "$share/config/fastdds.xml" "$node_log" || {
+  cat "$node_log"; echo "node did not use the installed DDS profile"; exit 1; }
+if grep -q Traceback "$node_log"; then cat "$node_log"; echo "node traceback"; exit 1; fi
+echo "colcon check: node ran from the install space with $share/config/node.yaml"
 echo "colcon check: ok"

@@ -136,6 +136,8 @@ def test_live_profile_matches_offline_processing(dds_run):
     (['-p', 'q_p_m2:=-1.0'], 'q_p_m2: must be > 0'),
     (['-p', 'sensor_names:=[a]', '-p', 'sensor_wheelsets:=[7]', '-p', 'sensor_sides:=[left]'],
      'wheelset must be 1..4'),
+    (['-p', 'input_queue_depth:=50'], 'holds less than 4 processing periods'),
+    (['-p', 'sensor_frame_ids:=[a, b]'], 'sensor_frame_ids has 2 entries for 8 sensors'),
 ])
 def test_wrong_parameter_stops_the_node_with_one_line(args, message):
     node = _node(200 + os.getpid() % 30, *args)
