@@ -50,3 +50,4 @@
     detector.severe_depth_m: 5.0e-4     # at or above: ERROR, else WARN
     detector.exclusion_m: 3.0
     detector.background_m: 30.0
+    detector.weld_over_squat_depth_m: 2.5e-4   # a dip this deep on the long templates: a weld

@@ -46,6 +46,11 @@ class DetectorParams:
     weld_min_length_m: float = 0.2
     severe_depth_m: float = 0.5e-3
     block_m: float = 5.0             # the background spread is updated every block
+    # A dip the long templates measure this deep (and at least half as deep as the short
+    # ones do) is a weld even where the squat path fires: at speed a deep weld's edges
+    # excite the short templates too (30 m/s: a 0.4 mm weld was reported as a 0.8 mm squat;
+    # real squats measured at most 0.18 mm on the long templates).
+    weld_over_squat_depth_m: float = 0.25e-3
 
 
 @dataclass
@@ -248,6 +253,9 @@ class DefectDetector:
                 if self.ratio_squat[k] < self.ratio_squat[lo:hi].max():
                     continue
                 defect = self._squat(i)
+                weld_at = self._deep_long_dip(i, defect.depth_m)
+                if weld_at is not None:
+                    defect = self._weld(weld_at) or defect
             elif self.ratio_weld[k] >= 1.0 and self.ratio_weld[k] >= self.ratio_weld[lo:hi].max():
                 defect = self._weld(i)
             else:
@@ -283,6 +291,18 @@ class DefectDetector:
             return None
         return self._make(i, 'weld', amplitude, self.weld.lengths[k], float(z_all.max()),
                           p.weld_threshold_sigma)
+
+    def _deep_long_dip(self, i: int, short_depth_m: float) -> Optional[int]:
+        """Bin of a weld-deep dip on the long templates within 0.5 m of ``i``, or None."""
+        reach = int(round(0.5 / self.bin_m))
+        lo = max(self.offset, i - reach)
+        hi = min(i + reach + 1, self.offset + self.weld_depth.amplitude.shape[1])
+        dips = self.weld_depth.amplitude[:, lo - self.offset:hi - self.offset].max(axis=0)
+        j = int(np.argmax(dips))
+        depth = float(dips[j])
+        if depth >= self.params.weld_over_squat_depth_m and depth >= 0.5 * short_depth_m:
+            return lo + j
+        return None
 
     def _squat(self, i: int) -> Defect:
         p = self.params
