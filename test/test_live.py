@@ -147,3 +147,17 @@ def test_stopped_train_publishes_nothing_new(runs):
     # Past the stop the train is still accelerating (below 15 m/s over the whole window):
     # at low speed the 1 Hz drift high-pass cuts into the band's long end; measured 0.85.
     assert accuracy(bag, bins, live, 100.0 + 11.0 + 20.0) >= 0.8
+
+
+def test_event_log_is_rate_limited_and_reports_changes_of_state():
+    from train_rough_ros.live import EventLog
+    log = EventLog(period_s=10.0)
+    assert log.lines({'late samples': 0}, {'no odometry': False}, 0.0) == []
+    assert log.lines({'late samples': 3}, {'no odometry': False}, 1.0) == \
+        ['3 late samples (total 3)']
+    assert log.lines({'late samples': 5}, {'no odometry': True}, 2.0) == ['no odometry']
+    assert log.lines({'late samples': 9}, {'no odometry': True}, 11.5) == \
+        ['6 late samples (total 9)']                       # all since the last line
+    assert log.lines({'late samples': 2}, {'no odometry': False}, 30.0) == \
+        ['no odometry: over']                              # a restart: new baseline, silent
+    assert log.lines({'late samples': 4}, {}, 40.0) == ['2 late samples (total 4)']

@@ -227,6 +227,38 @@ class LiveEstimator:
                  or h.last_sample_s - h.last_odometry_s > self.odom_timeout_s))
 
 
+class EventLog:
+    """Rate-limited log lines for counted events and changes of state.
+
+    :meth:`lines` takes the current counters (``{what: total}``) and states (``{what: on}``)
+    and returns what to log now: a counter that grew, at most once per ``period_s`` each,
+    with the number since its last line; a state when it turns on or off. A counter that
+    went down (the estimator restarted) starts again from its new value, silently.
+    """
+
+    def __init__(self, period_s: float = 10.0):
+        self.period_s = period_s
+        self._logged: Dict[str, int] = {}
+        self._when: Dict[str, float] = {}
+        self._states: Dict[str, bool] = {}
+
+    def lines(self, counters: Dict[str, int], states: Dict[str, bool], now_s: float) -> List[str]:
+        """Return the log lines due at ``now_s`` (s, any monotonic clock)."""
+        out = []
+        for what, total in counters.items():
+            last = self._logged.get(what, 0)
+            if total < last:
+                self._logged[what] = total
+            elif total > last and now_s - self._when.get(what, -np.inf) >= self.period_s:
+                out.append(f'{total - last} {what} (total {total})')
+                self._logged[what], self._when[what] = total, now_s
+        for what, on in states.items():
+            if on != self._states.get(what, False):
+                out.append(f'{what}' if on else f'{what}: over')
+            self._states[what] = on
+        return out
+
+
 def _merge(a: Dict[str, Bins], b: Dict[str, Bins]) -> Dict[str, Bins]:
     out = dict(a)
     for rail, bins in b.items():
@@ -238,4 +270,4 @@ def _merge(a: Dict[str, Bins], b: Dict[str, Bins]) -> Dict[str, Bins]:
     return out
 
 
-__all__ = ['Defect', 'Health', 'LiveEstimator']
+__all__ = ['Defect', 'EventLog', 'Health', 'LiveEstimator']

@@ -31,7 +31,7 @@ import numpy as np
 from ..defects import DetectorParams
 from ..dkf import warm_up
 from ..errors import UserError
-from ..live import LiveEstimator
+from ..live import EventLog, LiveEstimator
 from ..params import EstimatorParams, params_from_dict
 from ..paths import default_vehicle_path
 from ..vehicle import load_vehicle, Sensor
@@ -83,6 +83,7 @@ class RoughnessNode:
         self._subscribe()
         self._advertise()
         self._last_diag = {}
+        self._events = EventLog(period_s=10.0)       # what /diagnostics counts, in the log
         node.create_timer(node.get_parameter('processing_period_s').value, self._process)
         node.create_timer(1.0, self._diagnostics)
         node.get_logger().info(
@@ -333,6 +334,21 @@ class RoughnessNode:
         array.header.stamp = self.node.get_clock().now().to_msg()
         array.status = statuses
         self.pub_diag.publish(array)
+        counters = {
+            'samples late or out of order, dropped': sum(h.late),
+            'duplicated samples, dropped': sum(h.duplicates),
+            'NaN/inf readings, dropped': sum(h.invalid),
+            'samples lost in transport': sum(self.lost),
+            'messages with an unexpected frame id, dropped': sum(self.wrong_frame),
+            'undecodable messages': self.bad_messages,
+            'filter restarts after a gap in all sensors': est.counters.resets,
+            'restarts after a backward time jump': h.resets_time_jump,
+            'samples dropped waiting for odometry': h.dropped_no_odometry,
+            'odometry messages late, dropped': h.odometry_late,
+        }
+        states = {'no odometry': silent, 'train stopped, nothing binned': stopped}
+        for line in self._events.lines(counters, states, time.monotonic()):
+            self.node.get_logger().warning(line)
 
 
 def main(argv=None) -> int:
