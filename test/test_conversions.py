@@ -33,7 +33,7 @@ def test_wrong_frames_and_garbage_are_counted_and_left_out():
     garbage = [b'\x01\x02', b'\x00\x01\x00\x00' + bytes(400), bytes(len(good[0]))]
     out = conversions.decode_imu_batch(good + [same_length, other_length] + garbage,
                                        'axlebox_1_left')
-    assert list(out.accel_z_mps2) == [1.0, 1.0, 1.0]
+    assert list(out.accel_z_mps2) == [1.0, 1.0, 1.0] and list(out.taken) == [0, 1, 2]
     assert out.wrong_frame == 3          # two other sensors; 404 zero bytes: a valid-length Imu
     assert out.undecodable == 2          # too short; not CDR
     assert len(conversions.decode_imu_batch([], 'x').stamp_ns) == 0

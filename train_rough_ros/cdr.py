@@ -71,10 +71,22 @@ def point_stamped_dtype(frame_id: str) -> np.dtype:
                      'itemsize': 4 + doubles + 24})
 
 
-def _stamp(records: np.ndarray, stamp_ns: np.ndarray) -> None:
+def _records(dtype: np.dtype, stamp_ns: np.ndarray, frame_id: str) -> np.ndarray:
+    """Return zeroed records of ``dtype`` with the header filled in: stamp, ``frame_id``."""
     stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
+    records = np.zeros(len(stamp_ns), dtype=dtype)
     records['sec'] = stamp_ns // 1_000_000_000
     records['nanosec'] = stamp_ns % 1_000_000_000
+    records['frame_len'] = len(frame_id.encode()) + 1
+    records['frame'] = frame_id.encode()
+    return records
+
+
+def _serialised(records: np.ndarray) -> np.ndarray:
+    """Return the records as (n, itemsize) uint8 rows, each starting with the CDR header."""
+    raw = records.view(np.uint8).reshape(len(records), records.dtype.itemsize)
+    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
+    return raw
 
 
 def encode_imu(stamp_ns: np.ndarray, accel_z_mps2: np.ndarray, frame_id: str,
@@ -85,37 +97,25 @@ def encode_imu(stamp_ns: np.ndarray, accel_z_mps2: np.ndarray, frame_id: str,
     orientation is marked unavailable (``orientation_covariance[0] = -1``), the unknown angular
     rate too, and ``linear_acceleration_covariance[8]`` holds the noise variance if known.
     """
-    dtype = imu_dtype(frame_id)
-    records = np.zeros(len(stamp_ns), dtype=dtype)
-    _stamp(records, stamp_ns)
-    records['frame_len'] = len(frame_id.encode()) + 1
-    records['frame'] = frame_id.encode()
+    records = _records(imu_dtype(frame_id), stamp_ns, frame_id)
     records['orientation'][:, 3] = 1.0
     records['orientation_covariance'][:, 0] = -1.0
     records['angular_velocity_covariance'][:, 0] = -1.0
     records['linear_acceleration'][:, 2] = accel_z_mps2
     records['linear_acceleration_covariance'][:, 8] = accel_variance
-    raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
-    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
-    return raw
+    return _serialised(records)
 
 
 def encode_odometry(stamp_ns: np.ndarray, distance_m: np.ndarray, speed_mps: np.ndarray,
                     frame_id: str = 'odom', child_frame_id: str = 'base_link') -> np.ndarray:
     """Encode Odometry messages: ``pose.position.x`` distance, ``twist.linear.x`` speed."""
-    dtype = odometry_dtype(frame_id, child_frame_id)
-    records = np.zeros(len(stamp_ns), dtype=dtype)
-    _stamp(records, stamp_ns)
-    records['frame_len'] = len(frame_id.encode()) + 1
-    records['frame'] = frame_id.encode()
+    records = _records(odometry_dtype(frame_id, child_frame_id), stamp_ns, frame_id)
     records['child_len'] = len(child_frame_id.encode()) + 1
     records['child'] = child_frame_id.encode()
     records['position'][:, 0] = distance_m
     records['orientation'][:, 3] = 1.0
     records['linear'][:, 0] = speed_mps
-    raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
-    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
-    return raw
+    return _serialised(records)
 
 
 def encode_point_stamped(stamp_ns: int, x: np.ndarray, z: np.ndarray,
@@ -125,16 +125,10 @@ def encode_point_stamped(stamp_ns: int, x: np.ndarray, z: np.ndarray,
     The node's output bins go out this way: thousands per second, each ~1 us here and through
     ``Publisher.publish(bytes)`` against ~15 us for building and serialising a message object.
     """
-    dtype = point_stamped_dtype(frame_id)
-    records = np.zeros(len(x), dtype=dtype)
-    _stamp(records, np.full(len(x), stamp_ns, dtype=np.int64))
-    records['frame_len'] = len(frame_id.encode()) + 1
-    records['frame'] = frame_id.encode()
+    records = _records(point_stamped_dtype(frame_id), np.full(len(x), stamp_ns), frame_id)
     records['point'][:, 0] = x
     records['point'][:, 2] = z
-    raw = records.view(np.uint8).reshape(len(records), dtype.itemsize)
-    raw[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
-    return raw
+    return _serialised(records)
 
 
 def _read_string(raw: bytes, offset: int):

@@ -128,7 +128,8 @@ class _Path:
             index = blocks[group, None] - self.background - self.offset + steps
             spreads[:, group] = _mad(self.amplitude[:, index])
         for b in np.flatnonzero(~full & (blocks >= self.min_background)):
-            history = self.amplitude[:, -self.offset:blocks[b] - self.offset:4]
+            # Shorter than the background window: all bins since global bin 0.
+            history = self.amplitude[:, 0 - self.offset:blocks[b] - self.offset:4]
             spreads[:, b] = _mad(history)
         sigma = np.repeat(spreads, self.block, axis=1)[:, :count]
         self.sigma = np.concatenate([self.sigma, sigma], axis=1)

@@ -48,7 +48,8 @@ def _lti_run(F, drive, z, n_state, out):
 def warm_up() -> None:
     """Load the compiled filter loop now (from numba's cache: ~0.2 s on its first call).
 
-    Offline processing does it while the bag is read, the node before its first sample.
+    Offline processing does it first and times it apart (``startup_s``), the node before its
+    first sample.
     """
     _lti_run(np.eye(2), np.zeros((1, 2)), np.zeros(2), 1, np.empty((1, 1)))
 

@@ -66,8 +66,7 @@ def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str
     """Return the linear model (``full`` or ``reduced``) and its discrete state space.
 
     Memoised: the prewarped discretisation searches the bearing stiffness (~0.1 s), and
-    ``tune``, the tests and :func:`train_rough_ros.process.process_bag` (which starts it while
-    the bag is being read) ask for the same model again.
+    ``tune`` and the tests ask for the same model again and again.
     """
     full = mdl.full_model(vehicle)
     linear = full if model == 'full' else mdl.reduced_model(full)

@@ -1,8 +1,8 @@
 """The live side of the estimator, without ROS: message buffering, grouping, faults, health.
 
-:class:`LiveEstimator` is what the node's callbacks and timer talk to. Callbacks only append
-``(stamp, value, arrival)`` to per-sensor buffers; :meth:`LiveEstimator.process` (the node's timer)
-groups the buffered samples into instants, drops late and duplicated ones, handles time
+:class:`LiveEstimator` is what the node talks to. Its intake only appends
+``(stamp, value, arrival)`` to per-sensor buffers; :meth:`LiveEstimator.process` (the node's
+timer) groups the buffered samples into instants, drops late and duplicated ones, handles time
 jumps, and feeds complete batches to the shared :class:`~train_rough_ros.estimator.
 RoughnessEstimator` and the defect detectors. Offline processing uses the same estimator, so
 live and offline give the same numbers (after the start-up transient).
@@ -188,8 +188,7 @@ class LiveEstimator:
             kept_v.append(v[unique])
             kept_a.append(a[unique])
         tolerance = int(self.params.stamp_tolerance_s * 1e9)
-        instants, table = group_samples(kept_s, kept_v, tolerance)
-        return instants, table, group_samples(kept_s, kept_a, tolerance)[1]
+        return group_samples(kept_s, kept_v, tolerance, kept_a)
 
     def _requeue(self, instants: np.ndarray, table: np.ndarray, arrived: np.ndarray) -> None:
         for i in range(table.shape[1]):

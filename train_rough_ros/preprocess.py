@@ -10,26 +10,31 @@ from scipy.signal import lfilter
 
 
 def group_samples(stamps_ns: Sequence[np.ndarray], values: Sequence[np.ndarray],
-                  tolerance_ns: int) -> Tuple[np.ndarray, np.ndarray]:
+                  tolerance_ns: int, *more: Sequence[np.ndarray]) -> Tuple[np.ndarray, ...]:
     """Align per-sensor series on common sample instants.
 
     ``stamps_ns[i]`` (n_i,) and ``values[i]`` (n_i,) belong to sensor ``i``. Stamps closer than
     ``tolerance_ns`` to the previous instant join it. Returns the instants (n,) in ns (the
     earliest stamp of each group) and a (n, n_sensors) array with NaN where a sensor has no
     sample; a second sample of one sensor in the same instant (a duplicate) is dropped.
+    Each further per-sensor series in ``more`` (shaped like ``values``) is tabulated on the
+    same instants, its table returned after the first.
     """
+    series = (values,) + more
     all_stamps = np.concatenate([np.asarray(s, dtype=np.int64) for s in stamps_ns])
     if len(all_stamps) == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, len(stamps_ns)))
+        empty = np.zeros((0, len(stamps_ns)))
+        return (np.zeros(0, dtype=np.int64),) + tuple(empty.copy() for _ in series)
     ordered = np.sort(all_stamps)
     starts = np.concatenate([[True], np.diff(ordered) > tolerance_ns])
     instants = ordered[starts]
-    table = np.full((len(instants), len(stamps_ns)), np.nan)
-    for i, (stamp, value) in enumerate(zip(stamps_ns, values)):
+    tables = tuple(np.full((len(instants), len(stamps_ns)), np.nan) for _ in series)
+    for i, stamp in enumerate(stamps_ns):
         row = np.searchsorted(instants, np.asarray(stamp, dtype=np.int64), side='right') - 1
         keep = np.concatenate([[True], np.diff(row) != 0]) if len(row) else row.astype(bool)
-        table[row[keep], i] = np.asarray(value, dtype=float)[keep]
-    return instants, table
+        for table, columns in zip(tables, series):
+            table[row[keep], i] = np.asarray(columns[i], dtype=float)[keep]
+    return (instants,) + tables
 
 
 class BiasRemover:

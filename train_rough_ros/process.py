@@ -88,15 +88,13 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     estimator.push_odometry(odom_t, odom.distance_m, odom.speed_mps)
     estimator.counters.invalid_values += invalid
     streamed = {rail: [] for rail in estimator.rails}
-    t_filter = time.perf_counter()
     for start in range(0, len(t_s), CHUNK_SAMPLES):
         stop = min(start + CHUNK_SAMPLES, len(t_s))
         _collect(streamed, estimator.push_imu(t_s[start:stop], table[start:stop]))
         if progress:
             progress(stop / len(t_s))
     _collect(streamed, estimator.finish())
-    filter_s = time.perf_counter() - t_filter
-    stages.done('filter')
+    filter_s = stages.done('filter')            # odometry and axle-box samples through
     final = estimator.rebinned() if params.scale_calibration else {
         rail: Bins(np.concatenate([b.chainage_m for b in parts]),
                    np.concatenate([b.roughness_m for b in parts]))
@@ -214,10 +212,12 @@ class _Stages:
         self.seconds: Dict[str, float] = {}
         self._last = time.perf_counter()
 
-    def done(self, name: str) -> None:
+    def done(self, name: str) -> float:
+        """End stage ``name`` now; returns its duration (s)."""
         now = time.perf_counter()
-        self.seconds[name] = round(now - self._last, 4)
-        self._last = now
+        elapsed, self._last = now - self._last, now
+        self.seconds[name] = round(elapsed, 4)
+        return elapsed
 
 
 def _collect(streamed, bins: Dict[str, Bins]) -> None:

@@ -11,7 +11,7 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from ..cdr import CDR_HEADER, odometry_dtype, _read_string
+from ..cdr import CDR_HEADER, imu_dtype, odometry_dtype, _read_string
 
 _STAMP = struct.Struct('<iI')
 _DOUBLE = struct.Struct('<d')
@@ -22,15 +22,16 @@ class ImuDecodeResult(NamedTuple):
 
     stamp_ns: np.ndarray
     accel_z_mps2: np.ndarray
+    taken: np.ndarray                 # index of each decoded message in the input
     undecodable: int                  # not little-endian CDR, or too short for an Imu
     wrong_frame: int                  # decodable but ``header.frame_id`` is not the expected
 
 
-# In CDR an Imu is the header then 35 doubles (296 bytes) aligned to 8: once the frame id is
-# padded, the message length alone fixes where the doubles are.
-_IMU_DOUBLES_BYTES = 296
-_ACCEL_Z_FROM_END = _IMU_DOUBLES_BYTES - 200 - 16          # linear_acceleration.z
-_MIN_IMU_BYTES = 4 + 16 + _IMU_DOUBLES_BYTES                # empty frame id
+# After the header the doubles of an Imu are aligned to 8: once the frame id is padded, the
+# message length alone fixes where they are, counted from the end (the layout of imu_dtype).
+_EMPTY_FRAME = imu_dtype('')
+_MIN_IMU_BYTES = _EMPTY_FRAME.itemsize
+_ACCEL_Z_FROM_END = _MIN_IMU_BYTES - (_EMPTY_FRAME.fields['linear_acceleration'][1] + 16)
 
 
 def decode_imu_batch(raws: Sequence[bytes], frame_id: str = '') -> ImuDecodeResult:
@@ -40,36 +41,39 @@ def decode_imu_batch(raws: Sequence[bytes], frame_id: str = '') -> ImuDecodeResu
     ~0.2 us per message. With ``frame_id`` given, messages with another frame id are counted
     and left out: a miswired sensor must not feed the wrong wheel.
     """
-    stamps, values = [], []
+    stamps, values, taken = [], [], []
     undecodable = wrong = 0
     expected = None
     if frame_id:
         text = frame_id.encode()
         expected = np.frombuffer(struct.pack('<I', len(text) + 1) + text + b'\0', np.uint8)
     by_length: Dict[int, list] = {}
-    for raw in raws:
-        by_length.setdefault(len(raw), []).append(raw)
+    for k, raw in enumerate(raws):
+        by_length.setdefault(len(raw), []).append(k)
     header = np.frombuffer(CDR_HEADER, np.uint8)
-    for length, group in by_length.items():
+    for length, index in by_length.items():
         if length < _MIN_IMU_BYTES or (length - 4) % 8:
-            undecodable += len(group)
+            undecodable += len(index)
             continue
-        blocks = np.frombuffer(b''.join(group), np.uint8).reshape(len(group), length)
+        blocks = np.frombuffer(b''.join(raws[k] for k in index), np.uint8).reshape(-1, length)
         ok = (blocks[:, :4] == header).all(axis=1)
         undecodable += int((~ok).sum())
         if expected is not None:
-            same = np.zeros(len(group), bool) if 12 + len(expected) > length else \
+            same = np.zeros(len(index), bool) if 12 + len(expected) > length else \
                 (blocks[:, 12:12 + len(expected)] == expected).all(axis=1)
             wrong += int((ok & ~same).sum())
             ok &= same
         blocks = blocks[ok]
+        taken.append(np.asarray(index)[ok])
         sec_nsec = blocks[:, 4:12].copy().view('<u4')
         stamps.append(sec_nsec[:, 0].astype(np.int64) * 1_000_000_000 + sec_nsec[:, 1])
         at = length - _ACCEL_Z_FROM_END
         values.append(blocks[:, at:at + 8].copy().view('<f8')[:, 0])
     if not stamps:
-        return ImuDecodeResult(np.zeros(0, np.int64), np.zeros(0), undecodable, wrong)
-    return ImuDecodeResult(np.concatenate(stamps), np.concatenate(values), undecodable, wrong)
+        return ImuDecodeResult(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, int),
+                               undecodable, wrong)
+    return ImuDecodeResult(np.concatenate(stamps), np.concatenate(values),
+                           np.concatenate(taken), undecodable, wrong)
 
 
 class OdometryReader:

@@ -248,9 +248,7 @@ class RoughnessNode:
             decoded = decode_imu_batch(raws, self.frames[i])
             self.bad_messages += decoded.undecodable
             self.wrong_frame[i] += decoded.wrong_frame
-            keep = len(decoded.stamp_ns)
-            arrival_s = np.array(received_ns[-keep:] if keep == len(raws) else
-                                 [received_ns[-1]] * keep, dtype=float) * 1e-9
+            arrival_s = np.array(received_ns, dtype=float)[decoded.taken] * 1e-9
             self.live.add_imu_batch(i, decoded.stamp_ns, decoded.accel_z_mps2, arrival_s)
 
     def _advertise(self) -> None:
