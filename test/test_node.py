@@ -113,7 +113,8 @@ def test_every_sample_arrives_and_none_is_lost(dds_run):
     inputs = {s.name: {kv.key: kv.value for kv in s.values}
               for s in got['diagnostics'][-1].status if ': input ' in s.name}
     assert len(inputs) == 8
-    assert sum(int(v['received']) for v in inputs.values()) == 8 * 6001
+    assert sum(int(v['received']) for v in inputs.values()) == 8 * 6001, \
+        {name: (v['received'], v['lost in transport']) for name, v in inputs.items()}
     assert all(int(v['lost in transport']) == 0 and int(v['wrong frame id']) == 0
                for v in inputs.values())
 

@@ -92,6 +92,9 @@ def _wait_for_subscribers(publishers, timeout_s: float) -> None:
         time.sleep(0.02)
 
 
+LINGER_S = 0.5       # after the last message, before the publishers go
+
+
 class ReplayStats(NamedTuple):
     """What a replay did: messages sent, and how late the latest one went out (s)."""
 
@@ -155,6 +158,9 @@ def replay(bag_dir, rate: float = 1.0, loop: bool = False, clock: bool = True,
             loops += 1
             if not loop or (max_loops and loops >= max_loops):
                 break
+        # Shared-memory samples live in this process's segment until the readers have taken
+        # them: leaving at once lost the last instant's messages (7 of 8 in one CI run).
+        time.sleep(LINGER_S)
     except KeyboardInterrupt:
         pass
     finally:
