@@ -5,7 +5,8 @@ python scripts/figure_squats.py [--out docs/squats_by_speed.png]
 
 Simulates the ``default`` (20 m/s) and ``fast`` (30 m/s) scenarios (same rails, same defects),
 processes both, and plots +-0.6 m around each squat: the wheel-contact truth, the truth
-band-limited like the estimate, the estimate, and whether the detector reported it.
+band-limited like the estimate, the estimate, where the truth's wheels left the rail
+(``truth/contact_loss.csv``) and whether the detector reported it.
 """
 import argparse
 import csv
@@ -38,8 +39,9 @@ def _run(name: str, tmp: str):
     estimate = np.genfromtxt(f'{out}/roughness.csv', delimiter=',', skip_header=1)
     with open(f'{out}/defects.csv', encoding='utf-8') as stream:
         found = list(csv.DictReader(stream))
+    loss = np.loadtxt(f'{bag}/truth/contact_loss.csv', delimiter=',', skiprows=1, ndmin=2)
     return (summary, estimate, load_profile_csv(f'{bag}/truth/contact_roughness.csv'),
-            read_truth_defects(f'{bag}/truth/defects.csv'), found)
+            read_truth_defects(f'{bag}/truth/defects.csv'), found, loss)
 
 
 def main():
@@ -52,7 +54,7 @@ def main():
     squats = [d for d in runs['default'][3] if d['kind'] == 'squat']
     fig, axes = plt.subplots(len(runs), len(squats), figsize=(3.2 * len(squats), 5.6),
                              sharex=True, squeeze=False)
-    for row, (name, (summary, estimate, truth, _, found)) in enumerate(runs.items()):
+    for row, (name, (summary, estimate, truth, _, found, loss)) in enumerate(runs.items()):
         shortest, longest = summary['identifiable_band_m']
         taps = bandpass_taps(0.01, longest, shortest)
         speed = 20.0 if name == 'default' else 30.0
@@ -69,6 +71,12 @@ def main():
             close = np.abs(estimate[:, 0] - x0) < 0.6
             ax.plot(estimate[close, 0] - x0, 1e3 * estimate[close, 1 if rail == 'left' else 2],
                     color='tab:red', lw=1.2, label='estimate')
+            # Where the truth's wheels on this rail were off it (the linear contact fails).
+            on_rail = loss[(loss[:, 0] % 2 == (0 if rail == 'left' else 1))
+                           & (np.abs(loss[:, 1] - x0) < 0.6)]
+            for _, start, stop in on_rail:
+                ax.axvspan(start - x0, stop - x0 + 0.002, color='tab:orange', alpha=0.25, lw=0,
+                           label='wheels off the rail' if start == on_rail[0, 1] else None)
             hit = any(f['rail'] == rail and abs(float(f['chainage_m']) - x0) < 1.0
                       and f['kind'] == 'squat' for f in found)
             ax.set_title(f"{speed:.0f} m/s: {squat['length_m'] * 100:.0f} cm, "
@@ -80,7 +88,11 @@ def main():
                 ax.set_ylabel('roughness (mm)')
             if row == len(runs) - 1:
                 ax.set_xlabel('chainage from the squat (m)')
-    axes[0, 0].legend(fontsize=7, loc='lower left')
+    labelled = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            labelled.setdefault(label, handle)
+    axes[0, 0].legend(labelled.values(), labelled.keys(), fontsize=7, loc='lower left')
     fig.suptitle('Squats on ISO 3095 - 6 dB rails, 1 kHz: at 30 m/s the band ends at '
                  'v/(0.32 fs) = 9.4 cm (Nyquist 2v/fs = 6 cm)', fontsize=9)
     fig.tight_layout()

@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from train_rough_ros.defects import DefectDetector, detect
-from train_rough_ros.evaluate import evaluation_bands, load_profile_csv, truth_on_grid
+from train_rough_ros.defects import DefectDetector, detect, read_truth_defects
+from train_rough_ros.evaluate import (evaluation_bands, load_profile_csv, truth_on_grid,
+                                      weld_separability)
 from train_rough_ros.params import load_params
 from train_rough_ros.process import process_bag
 from train_rough_ros.profile import apply_bandpass, bandpass_taps
@@ -37,29 +38,74 @@ def processed(runs, tmp_path_factory):
 
 @pytest.mark.parametrize('name', ['default', 'variable_speed', 'many_defects'])
 def test_defects_found_located_and_sized(processed, name):
-    scores = processed(name)[0]['defect_accuracy']
-    if name == 'many_defects':
-        assert scores['true_defects'] >= 20   # 12 welds + 12 squats of varied depth
-    # The two shallowest welds of many_defects (0.10 and 0.12 mm on ISO 3095 - 6 dB rail,
-    # z < 4 where the background reaches 4.4) are below what this detector separates: weld
-    # recall there is 10/12; see the README's defect table.
-    assert scores['weld_recall'] >= (0.8 if name == 'many_defects' else 0.95), scores['missed']
+    summary, _, bag = processed(name)
+    scores = summary['defect_accuracy']
+    if name == 'many_defects':                # 12 welds + 12 squats of varied depth
+        kinds = [t['kind'] for t in read_truth_defects(bag / 'truth' / 'defects.csv')]
+        assert kinds.count('weld') >= 10 and kinds.count('squat') >= 10
+        assert scores['welds_counted'] >= 10
+    # Welds are counted where an ideal detector could tell them from the rail's own roughness
+    # (separability >= 6, from the truth alone); those missed all lie below (many_defects: the
+    # 0.10 and 0.12 mm welds, separability 2.8 and 3.8 where the background reaches 4.7).
+    assert scores['weld_recall'] >= 0.95, scores['missed']
+    assert all(m['separability'] < scores['min_weld_separability']
+               for m in scores['missed'] if m['kind'] == 'weld'), scores['missed']
     assert scores['squat_recall'] >= 0.8, scores['missed']
     assert scores['false_alarms'] <= 1                      # over 1 km of track
     assert scores['mean_location_error_m'] <= 0.25
-    assert scores['max_abs_weld_depth_error'] <= 0.3 + (0.1 if name == 'many_defects' else 0)
+    assert scores['max_abs_weld_depth_error'] <= 0.3
+
+
+def _near_contact_loss(bag, chainage_m, rail, within_m=1.0):
+    """Whether the truth's wheels on ``rail`` left it within ``within_m`` of ``chainage_m``."""
+    loss = np.loadtxt(bag / 'truth' / 'contact_loss.csv', delimiter=',', skiprows=1, ndmin=2)
+    on_rail = loss[loss[:, 0] % 2 == (0 if rail == 'left' else 1)]
+    return bool(np.any((on_rail[:, 1] <= chainage_m + within_m)
+                       & (on_rail[:, 2] >= chainage_m - within_m)))
 
 
 def test_defects_at_30_mps(processed):
-    """At 30 m/s the band ends at 9.4 cm: welds still found, squats below the band are not.
+    """At 30 m/s welds are found and sized; squats and false alarms are where wheels fly.
 
-    Measured: 4/4 welds; 0 of 1 eligible squat (7 cm, longer than 2 v/fs = 6 cm) and 2 false
-    alarms per km: the acceptance targets (80 %, 1/km) are not met at this speed.
+    Not met here: squat recall (0 of the 1 squat longer than 2 v/fs) and <= 1 false alarm per
+    km (2). On this rigid track the wheels leave the rail about 20 times per km and rail at
+    30 m/s (truth/contact_loss.csv); the filter's linear contact does not hold there. The test
+    checks that this is where both shortfalls sit, so that any other cause would fail it.
     """
-    scores = processed('fast')[0]['defect_accuracy']
-    assert scores['weld_recall'] >= 0.95
+    summary, out, bag = processed('fast')
+    scores = summary['defect_accuracy']
+    assert scores['weld_recall'] >= 0.95 and scores['weld_recall_all'] == 1.0
     assert scores['mean_location_error_m'] <= 0.25
+    assert scores['max_abs_weld_depth_error'] <= 0.3
     assert scores['false_alarms'] <= 2
+    truth = read_truth_defects(bag / 'truth' / 'defects.csv')
+    found = [(float(r.split(',')[0]), r.split(',')[1])
+             for r in (out / 'defects.csv').read_text().strip().splitlines()[1:]]
+    alarms = [(x, rail) for x, rail in found
+              if not any(t['rail'] == rail and abs(t['chainage_m'] - x) <= 1.0 for t in truth)]
+    assert len(alarms) == scores['false_alarms']
+    assert all(_near_contact_loss(bag, x, rail) for x, rail in alarms), alarms
+    missed = [m for m in scores['missed'] if m['kind'] == 'squat'
+              and m['length_m'] > scores['min_squat_length_m']]
+    assert all(_near_contact_loss(bag, m['chainage_m'], m['rail'], 0.1) for m in missed), missed
+
+
+def test_weld_separability_is_the_ideal_detectors_snr():
+    """On white noise the ideal detector's d' is ||s|| / sigma; it scales with depth."""
+    rng = np.random.default_rng(3)
+    dx, sigma = 0.01, 20e-6
+    x = np.arange(0.0, 2000.0, dx)
+    noise = rng.normal(0.0, sigma, len(x))
+    truth = {'chainage_m': x, 'left_m': noise, 'right_m': noise}
+    weld = {'rail': 'left', 'chainage_m': 500.0, 'depth_m': 0.1e-3, 'length_m': 0.6}
+    deeper = dict(weld, depth_m=0.2e-3)
+    # The whole band up to the grid's Nyquist (2 bins): white noise stays white.
+    d1, d2 = weld_separability(truth, [weld, deeper], shortest_m=2 * dx, longest_m=1e4)
+    xi = np.arange(-100, 101) * dx / weld['length_m']
+    shape = weld['depth_m'] * np.where(np.abs(xi) < 0.5, np.cos(np.pi * xi) ** 2, 0.0)
+    expected = np.sqrt(np.sum(shape ** 2)) / sigma
+    assert abs(d1 / expected - 1) < 0.05
+    assert abs(d2 / d1 - 2) < 1e-9
 
 
 def test_no_defects_no_false_alarms(processed):

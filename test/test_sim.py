@@ -83,6 +83,17 @@ def test_large_step_loses_contact_without_nan():
     assert np.all(np.isfinite(result.accel_mps2))
     assert result.contact_loss_fraction > 0
     assert result.contact_force_min_n.min() == 0.0
+    # Where: from the 6 cm bump (29.97-30.03 m) on, never before it; the wheels that passed it
+    # lift on both rails (the bump rolls the wheelset) and bounce on for metres.
+    stretches = result.contact_loss_intervals
+    passed = {w for w in range(8) if result.contact_loss_per_wheel[w] > 0}
+    assert {wheel for wheel, _, _ in stretches} == passed >= {0, 1, 2, 3}
+    assert all(29.97 <= start <= end for _, start, end in stretches), stretches[:4]
+    # The stretches hold all the steps counted off the rail (speed constant: time ~ distance).
+    step_m = result.scenario.speed.speed_mps / (result.scenario.internal_rate_hz)
+    flown_m = sum(end - start + step_m for _, start, end in stretches)
+    counted_m = result.contact_loss_per_wheel.sum() * result.scenario.length_m
+    assert abs(flown_m / counted_m - 1) < 0.05, (flown_m, counted_m)
 
 
 def _linear_response(vehicle, result, sensors):

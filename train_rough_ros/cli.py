@@ -77,6 +77,15 @@ def format_process_summary(summary, out_dir) -> str:
         lines.append(f"defects vs truth: {d['matched']}/{d['true_defects']} found, "
                      f"{d['false_alarms']} false alarms, mean location error "
                      f"{(d['mean_location_error_m'] or 0) * 100:.1f} cm")
+        for m in d['missed']:
+            why = (f", separability {m['separability']:.1f} (< {d['min_weld_separability']:g}: "
+                   'within the rail\'s own roughness)' if 'separability' in m
+                   and m['separability'] < (d['min_weld_separability'] or 0) else '')
+            if m['kind'] == 'squat' and m['length_m'] <= d['min_squat_length_m']:
+                why = (f", not longer than 2 v/fs = {d['min_squat_length_m'] * 100:.0f} cm "
+                       '(below what the sampling resolves)')
+            lines.append(f"  missed: {m['kind']} at {m['chainage_m']:.1f} m, {m['rail']} rail, "
+                         f"{m['depth_m'] * 1e3:.2f} mm over {m['length_m']:.2f} m{why}")
     else:
         lines.append(f"defects: {summary['defects_found']} found")
     lines.append(f'outputs in {out_dir}: roughness.csv, defects.csv, sections.csv, '

@@ -13,8 +13,9 @@ spread of ``a_L`` over the trailing ``background_m`` of track.
 Both detect on the profile's slope (first difference, for profile and templates alike): the
 random roughness falls steeply toward short wavelengths, so the slope whitens it. On the
 ``many_defects`` scenario this lifts the welds' significance from 2-9 to 3-23 at an unchanged
-background maximum (4.4 over 2 km of rail), and the squats' from ~7 to 20-40. Depth and
-length come from the same templates on the profile itself.
+background maximum (4.4 over 2 km of rail), and the squats' from ~7 to 20-40. A weld's depth
+and length come from the slope templates too (the best linear estimate where the background is
+white); a squat's from the short templates on the profile itself.
 
 A defect is declared where a path's ``max_L z_L`` exceeds its threshold, the amplitude on the
 profile exceeds ``min_depth_m`` and ``z / threshold`` is the largest within ``exclusion_m``
@@ -284,10 +285,13 @@ class DefectDetector:
         with np.errstate(divide='ignore', invalid='ignore'):
             z_all = np.maximum(self.weld.z_all(i), self.weld_depth.z_all(i))
         # All long templates fit a weld about equally well (z is flat in L); the length is
-        # the one that explains most energy among those close to the best z.
-        energy = np.where(z_all >= 0.8 * z_all.max(), self.weld_depth.energy(i), -1.0)
+        # the one that explains most energy among those close to the best z. Both come from
+        # the slope: there the random roughness is near white, so the least-squares amplitude
+        # is close to the best linear estimate; fitted on the profile itself, the long
+        # wavelengths of the background leak into it (weld depths +49 % at worst, now +26 %).
+        energy = np.where(z_all >= 0.8 * z_all.max(), self.weld.energy(i), -1.0)
         k = int(np.argmax(energy))
-        amplitude = float(self.weld_depth.a(k, i))
+        amplitude = float(self.weld.a(k, i))
         if abs(amplitude) < p.min_depth_m:
             return None
         return self._make(i, 'weld', amplitude, self.weld.lengths[k], float(z_all.max()),
@@ -401,24 +405,44 @@ def read_truth_defects(path) -> List[dict]:
     return rows
 
 
+MIN_WELD_SEPARABILITY = 6.0
+
+
 def defect_scores(detections: Sequence[Defect], truth: Sequence[dict], length_m: float,
-                  min_squat_length_m: float = 0.0, tolerance_m: float = 1.0) -> dict:
+                  min_squat_length_m: float = 0.0, tolerance_m: float = 1.0,
+                  weld_separability: Optional[Sequence[float]] = None,
+                  min_weld_separability: float = MIN_WELD_SEPARABILITY) -> dict:
     """Recall per kind, false alarms per km, location and weld-depth errors vs the truth.
 
     Squats no longer than ``min_squat_length_m`` (``2 v / fs``: shorter than one sample of
-    travel each way) are reported but not counted in the squat recall.
+    travel each way) are reported but not counted in the squat recall. Likewise welds whose
+    best achievable significance against their rail's own random roughness
+    (``weld_separability``, one per true weld, from :func:`evaluate.weld_separability`) is
+    below ``min_weld_separability``: an ideal detector set just above the background's
+    maximum over a km (4.3-4.7 on these rails) finds a weld of 6 nine times in ten, one of 4
+    about half the time. ``weld_recall_all`` counts every weld.
     """
     pairs, false_alarms, missed = match(detections, truth, tolerance_m)
     found = {id(t) for t, _ in pairs}
 
     def recall(items):
         return (sum(id(t) in found for t in items) / len(items)) if items else None
-    welds = [t for t in truth if t['kind'] == 'weld']
+    all_welds = [t for t in truth if t['kind'] == 'weld']
+    separable = dict(zip(map(id, all_welds), weld_separability)) if weld_separability else {}
+    welds = [t for t in all_welds if separable.get(id(t), np.inf) >= min_weld_separability]
     squats = [t for t in truth if t['kind'] == 'squat' and t['length_m'] > min_squat_length_m]
     weld_depth = [d.depth_m / t['depth_m'] - 1 for t, d in pairs if t['kind'] == 'weld']
+
+    def described(t):
+        row = {k: t[k] for k in ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m')}
+        if id(t) in separable:
+            row['separability'] = round(separable[id(t)], 2)
+        return row
     return {
         'true_defects': len(truth), 'detections': len(detections), 'matched': len(pairs),
         'weld_recall': recall(welds), 'squat_recall': recall(squats),
+        'weld_recall_all': recall(all_welds), 'welds_counted': len(welds),
+        'min_weld_separability': min_weld_separability if separable else None,
         'squats_counted': len(squats), 'min_squat_length_m': min_squat_length_m,
         'false_alarms': len(false_alarms),
         'false_alarms_per_km': len(false_alarms) / max(length_m, 1.0) * 1000.0,
@@ -426,7 +450,6 @@ def defect_scores(detections: Sequence[Defect], truth: Sequence[dict], length_m:
                                                 for t, d in pairs])) if pairs else None,
         'weld_depth_errors': [round(e, 3) for e in weld_depth],
         'max_abs_weld_depth_error': float(np.max(np.abs(weld_depth))) if weld_depth else None,
-        'missed': [{k: t[k] for k in ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m')}
-                   for t in missed],
+        'missed': [described(t) for t in missed],
         'kinds_correct': sum(t['kind'] == d.kind for t, d in pairs),
     }

@@ -8,6 +8,7 @@ import re
 from typing import Dict, Optional
 
 import numpy as np
+from scipy import signal
 
 from .profile import apply_bandpass, bandpass_taps
 from .spectra import band_edges_m, third_octave_centres_m, third_octave_levels_db
@@ -86,3 +87,36 @@ def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], short
             'level_error_all_db': [round(float(a - b), 2) for a, b in zip(lev_e_all, lev_r_all)],
         }
     return results
+
+
+def weld_separability(truth: Dict[str, np.ndarray], welds, shortest_m: float, longest_m: float,
+                      dx_m: float = 0.01, segment_m: float = 20.48,
+                      skip_m: float = 40.0) -> list:
+    """Best achievable significance of each true weld against its rail's random roughness.
+
+    The optimal (whitened matched-filter) detector of a known shape ``s`` in Gaussian noise of
+    one-sided PSD ``P(kappa)`` reaches ``d'^2 = 4 int |S(kappa)|^2 / P(kappa) dkappa``
+    (``S`` the Fourier transform of ``s``), here over the identifiable band only, which is all
+    an estimate can carry. ``P`` is the truth profile's median-averaged Welch PSD (the median
+    ignores the few segments that hold a defect); ``s`` the weld's cos^2 shape. No detector
+    separates a weld whose ``d'`` stays below what the background's own maximum reaches over
+    a km of rail (~5 on these rails), whatever the estimate: the counterpart, for welds, of
+    the ``2 v / fs`` limit on squat length. Returns ``d'`` per weld, in the order given.
+    """
+    x = np.arange(truth['chainage_m'][0] + skip_m, truth['chainage_m'][-1] - 5.0, dx_m)
+    n_seg = int(round(segment_m / dx_m))
+    kappa = np.fft.rfftfreq(n_seg, d=dx_m)
+    band = (kappa >= 1.0 / longest_m) & (kappa <= 1.0 / shortest_m)
+    psd = {}
+    out = []
+    for weld in welds:
+        rail = weld['rail']
+        if rail not in psd:
+            profile = truth_on_grid(truth, x, rail)
+            _, psd[rail] = signal.welch(profile, fs=1.0 / dx_m, window='hann', nperseg=n_seg,
+                                        detrend='linear', average='median')
+        xi = (np.arange(n_seg) - n_seg // 2) * dx_m / weld['length_m']
+        shape = weld['depth_m'] * np.where(np.abs(xi) < 0.5, np.cos(np.pi * xi) ** 2, 0.0)
+        spectrum = np.abs(np.fft.rfft(shape)) ** 2
+        out.append(float(np.sqrt(4.0 * dx_m / n_seg * np.sum(spectrum[band] / psd[rail][band]))))
+    return out

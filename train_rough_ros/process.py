@@ -20,7 +20,7 @@ from .errors import UserError
 from .estimator import Bins, RoughnessEstimator
 from .defects import (Defect, defect_scores, defect_zones, DetectorParams, detect,
                       read_truth_defects, write_defects_csv)
-from .evaluate import compare, evaluation_bands, load_profile_csv
+from .evaluate import compare, evaluation_bands, load_profile_csv, weld_separability
 from .params import EstimatorParams
 from .preprocess import group_samples
 from .spectra import format_wavelength, iso3095_level_db, section_levels_db
@@ -171,9 +171,12 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                 for d in true_defects])
             summary['accuracy'] = compare(grid, truth, estimator.shortest_m,
                                           params.longest_wavelength_m, exclude=known)
+            welds = [d for d in true_defects if d['kind'] == 'weld']
             summary['defect_accuracy'] = defect_scores(
                 defects, true_defects, float(grid['chainage_m'][-1] - grid['chainage_m'][0]),
-                min_squat_length_m=2 * max_speed / fs_hz if max_speed else 0.0)
+                min_squat_length_m=2 * max_speed / fs_hz if max_speed else 0.0,
+                weld_separability=weld_separability(truth, welds, estimator.shortest_m,
+                                                    params.longest_wavelength_m))
         if figure:
             from .figures import roughness_figure, sections_figure
             roughness_figure(grid, tmp / 'roughness.png', summary,

@@ -63,6 +63,11 @@ def _write_truth(result: SimulationResult, truth: Path) -> None:
         for d in rails.defects:
             stream.write(f'{d.chainage_m:.4f},{d.rail},{d.kind},{d.depth_m:.4e},'
                          f'{d.length_m:.4f}\n')
+    with open(truth / 'contact_loss.csv', 'w', encoding='utf-8') as stream:
+        # Where the nonlinear contact opened: the filter's linear contact does not hold there.
+        stream.write('wheel,start_chainage_m,end_chainage_m\n')
+        for wheel, start_m, end_m in result.contact_loss_intervals:
+            stream.write(f'{wheel},{start_m:.4f},{end_m:.4f}\n')
     shutil.copyfile(result.vehicle.source, truth / 'vehicle.yaml')
     scenario = result.scenario.to_dict()
     scenario['run'] = result.summary()

@@ -5,8 +5,8 @@ Butterworth anti-alias filter (order ``aa_order``, cut-off ``aa_cutoff_hz``), de
 ``rate_hz``, then a constant bias, a gain error and white noise. Sample ``k`` is stamped at
 ``k / rate_hz``: the filter's delay (~1 ms at 400 Hz) is in the data, as with a real sensor.
 """
-from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 from scipy import signal
@@ -43,6 +43,8 @@ class SimulationResult:
     contact_loss_fraction: float
     contact_loss_per_wheel: np.ndarray
     sensor_names: List[str]
+    # (wheel, first_chainage_m, last_chainage_m) of every stretch a wheel was off the rail.
+    contact_loss_intervals: List[Tuple[int, float, float]] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -107,6 +109,7 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
     accel = np.empty((n_out, 8))
     force_min = np.full(8, np.inf)
     lost = np.zeros(8)
+    lost_at_m: List[List[np.ndarray]] = [[] for _ in range(8)]
     chunk = int(CHUNK_S * fs)
     for start in range(0, n_out, chunk):
         stop = min(start + chunk, n_out)
@@ -119,7 +122,10 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
             rd_half[:, w] = np.interp(x_w[:, w], rails.x_m,
                                       slope[rail_of_wheel[w]]) * v_half[i0:i1 + 1]
         acc, lam, _ = integrator.run(r_half, rd_half)
-        lost += (lam <= 0.0).sum(axis=0)
+        off = lam <= 0.0
+        lost += off.sum(axis=0)
+        for w in np.flatnonzero(off.any(axis=0)):
+            lost_at_m[w].append(x_w[0:-1:2, w][off[:, w]])   # chainage at each step's start
         force_min = np.minimum(force_min, lam.min(axis=0))
         specific_force, zi = signal.sosfilt(sos, acc + GRAVITY_MPS2, axis=0, zi=zi)
         accel[start:stop] = specific_force[::decimation]
@@ -145,4 +151,20 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
         odom_time_s=t_odom, odom_distance_m=d_odom * (1 + odo.scale_error),
         odom_speed_mps=v_odom * (1 + odo.scale_error), true_distance_m=d_odom,
         contact_force_min_n=force_min, contact_loss_fraction=float(lost.sum() / (8 * steps)),
-        contact_loss_per_wheel=lost / steps, sensor_names=[s.name for s in vehicle.sensors])
+        contact_loss_per_wheel=lost / steps, sensor_names=[s.name for s in vehicle.sensors],
+        contact_loss_intervals=_intervals(lost_at_m, gap_m=0.01))
+
+
+def _intervals(positions_m: List[List[np.ndarray]],
+               gap_m: float) -> List[Tuple[int, float, float]]:
+    """Merge each wheel's off-rail step positions into stretches (new one after ``gap_m``)."""
+    out = []
+    for wheel, parts in enumerate(positions_m):
+        if not parts:
+            continue
+        x = np.concatenate(parts)
+        breaks = np.flatnonzero(np.diff(x) > gap_m)
+        starts = np.concatenate([[0], breaks + 1])
+        stops = np.concatenate([breaks, [len(x) - 1]])
+        out += [(wheel, float(x[a]), float(x[b])) for a, b in zip(starts, stops)]
+    return sorted(out, key=lambda item: item[1])
