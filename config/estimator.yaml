@@ -1,6 +1,7 @@
 # Estimator parameters for `train-rough process` (the node reads the same names from its own
 # parameter file, config/node.yaml). Units are in the names; see train_rough_ros/params.py.
 model: reduced                  # reduced: wheelsets + axle boxes (32 states); full: 50 states
+track: rigid                    # rigid, or a track file (ballasted: rail + sleeper per wheel, +32)
 filter: steady_state            # steady_state: constant DARE gains; time_varying: full DKF
 discretization: tustin_prewarped  # tustin_prewarped (default) or tustin (the seed's plain one)
 q_p_m2: 1.0e-11                 # input random walk, m^2 per sample (D^2 Q_p / R ~ 2500)

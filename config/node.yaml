@@ -21,7 +21,8 @@
     group_hold_s: 1.0             # an instant waits for every live sensor, a silent one this long
     processing_period_s: 0.05     # the filter runs in batches at this period
     # --- filter ---------------------------------------------------------------------------
-    model: reduced                # reduced (32 states) or full (50 states)
+    model: reduced                # reduced (32 states) or full (50 states); + 32 with a track
+    track: rigid                  # rigid, or a track file: ballasted (config/tracks/) or a path
     filter: steady_state          # steady_state (constant gains) or time_varying
     discretization: tustin_prewarped
     q_p_m2: 1.0e-11               # input random walk, m^2 per sample

@@ -1,6 +1,6 @@
 """Benchmark: reduced vs full model, steady-state vs time-varying DKF, on one bag.
 
-Usage: python scripts/bench_estimator.py [--bag BAG_DIR] [--repeat 5]
+Usage: python scripts/bench_estimator.py [--bag BAG_DIR] [--repeat 5] [--track ballasted]
 
 Without --bag the default scenario is simulated into a temporary folder first. Prints, per
 variant: the filter's cost per sample (the DKF alone, best of --repeat), the real-time factor
@@ -44,6 +44,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--bag')
     parser.add_argument('--repeat', type=int, default=5)
+    parser.add_argument('--track', default='rigid',
+                        help="the filter's track (rigid, ballasted; as the bag's scenario)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         bag = args.bag
@@ -52,7 +54,7 @@ def main():
             print('simulating the default scenario ...', flush=True)
             write_simulation(simulate(load_scenario('default')), bag)
         vehicle = load_vehicle(f'{bag}/truth/vehicle.yaml')
-        base = load_params(config_path('estimator.yaml'))
+        base = replace(load_params(config_path('estimator.yaml')), track=args.track)
         rows = {}
         for model in ('reduced', 'full'):
             for kind in ('steady_state', 'time_varying'):

@@ -1,12 +1,13 @@
 """Benchmark: roughness_node live at 1x, 8 sensors at 1 kHz, for 60 s of data.
 
-Usage: python scripts/bench_node.py [--seconds 60]
+Usage: python scripts/bench_node.py [--seconds 60] [--track ballasted]
 
 Simulates the default scenario for the given duration, starts the node and the replay as
 separate processes (DDS on localhost), and prints the node's CPU use (% of one core, from
 /proc), its processing latency (arrival of the sample that completes a bin to the bin's
 publication, p50/p99, from its diagnostics), how far behind the leading wheelset bins become
-final (measured on the bins received), and the samples dropped.
+final (measured on the bins received), and the samples dropped. ``--track`` gives the node's
+filter a track model (64 states instead of 32): its cost; the bag stays the default scenario's.
 """
 import argparse
 from dataclasses import replace
@@ -35,6 +36,7 @@ def main():
     """Run and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0)
+    parser.add_argument('--track', default='rigid', help="the node's track parameter")
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ.update(ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -51,7 +53,8 @@ def main():
         write_simulation(simulate(scenario), f'{tmp}/bag')
         node = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.ros.node', '--ros-args',
                                  '--params-file', str(ROOT / 'config' / 'node.yaml'),
-                                 '-p', 'scale_calibration:=false'], env=env)
+                                 '-p', 'scale_calibration:=false', '-p', f'track:={args.track}'],
+                                env=env)
         rclpy.init()
         probe = rclpy.create_node('bench_probe')
         lags, diag, odom = [], {}, {'d': 0.0}

@@ -3,13 +3,15 @@
 Writes ``docs/squats_by_speed.png`` (the README's detection-limit figure):
 python scripts/figure_squats.py [--out docs/squats_by_speed.png]
 
-Simulates the ``default`` (20 m/s) and ``fast`` (30 m/s) scenarios (same rails, same defects),
-processes both, and plots +-0.6 m around each squat: the wheel-contact truth, the truth
+Simulates the ``default`` (20 m/s, rigid track), ``fast`` (30 m/s, ballasted track, processed
+with the track in the filter's model) and ``fast_rigid_track`` scenarios (same rails, same
+defects), processes them, and plots +-0.6 m around each squat: the wheel-contact truth, the truth
 band-limited like the estimate, the estimate, where the truth's wheels left the rail
 (``truth/contact_loss.csv``) and whether the detector reported it.
 """
 import argparse
 import csv
+from dataclasses import replace
 import tempfile
 
 import matplotlib
@@ -33,9 +35,13 @@ import matplotlib.pyplot as plt  # noqa: E402 - after the backend is chosen
 def _run(name: str, tmp: str):
     bag, out = f'{tmp}/{name}', f'{tmp}/{name}_out'
     print(f'simulating and processing {name} ...', flush=True)
-    write_simulation(simulate(load_scenario(name)), bag)
-    summary = process_bag(bag, load_vehicle(f'{bag}/truth/vehicle.yaml'), out,
-                          load_params(config_path('estimator.yaml')), figure=False)
+    scenario = load_scenario(name)
+    write_simulation(simulate(scenario), bag)
+    params = load_params(config_path('estimator.yaml'))
+    if scenario.track is not None:               # the filter told the track, as a user would
+        params = replace(params, track='ballasted')
+    summary = process_bag(bag, load_vehicle(f'{bag}/truth/vehicle.yaml'), out, params,
+                          figure=False)
     estimate = np.genfromtxt(f'{out}/roughness.csv', delimiter=',', skip_header=1)
     with open(f'{out}/defects.csv', encoding='utf-8') as stream:
         found = list(csv.DictReader(stream))
@@ -50,14 +56,15 @@ def main():
     parser.add_argument('--out', default='docs/squats_by_speed.png')
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        runs = {name: _run(name, tmp) for name in ('default', 'fast')}
+        runs = {name: _run(name, tmp) for name in ('default', 'fast', 'fast_rigid_track')}
     squats = [d for d in runs['default'][3] if d['kind'] == 'squat']
-    fig, axes = plt.subplots(len(runs), len(squats), figsize=(3.2 * len(squats), 5.6),
+    fig, axes = plt.subplots(len(runs), len(squats), figsize=(3.2 * len(squats), 8.0),
                              sharex=True, squeeze=False)
     for row, (name, (summary, estimate, truth, _, found, loss)) in enumerate(runs.items()):
         shortest, longest = summary['identifiable_band_m']
         taps = bandpass_taps(0.01, longest, shortest)
         speed = 20.0 if name == 'default' else 30.0
+        where = 'ballasted track' if name == 'fast' else 'rigid track'
         for col, squat in enumerate(squats):
             ax = axes[row, col]
             rail, x0 = squat['rail'], squat['chainage_m']
@@ -77,11 +84,13 @@ def main():
             for _, start, stop in on_rail:
                 ax.axvspan(start - x0, stop - x0 + 0.002, color='tab:orange', alpha=0.25, lw=0,
                            label='wheels off the rail' if start == on_rail[0, 1] else None)
-            hit = any(f['rail'] == rail and abs(float(f['chainage_m']) - x0) < 1.0
-                      and f['kind'] == 'squat' for f in found)
-            ax.set_title(f"{speed:.0f} m/s: {squat['length_m'] * 100:.0f} cm, "
+            kinds = [f['kind'] for f in found if f['rail'] == rail
+                     and abs(float(f['chainage_m']) - x0) < 1.0]
+            hit = 'squat' in kinds
+            verdict = 'found' if hit else (f'found as {kinds[0]}' if kinds else 'missed')
+            ax.set_title(f"{speed:.0f} m/s, {where}: {squat['length_m'] * 100:.0f} cm, "
                          f"{squat['depth_m'] * 1e3:.1f} mm, {rail}\n"
-                         f"{'found' if hit else 'missed'} (band from {shortest * 100:.1f} cm)",
+                         f"{verdict} (band from {shortest * 100:.1f} cm)",
                          fontsize=8, color='black' if hit else 'tab:red')
             ax.grid(alpha=0.3)
             if col == 0:
@@ -93,8 +102,9 @@ def main():
         for handle, label in zip(*ax.get_legend_handles_labels()):
             labelled.setdefault(label, handle)
     axes[0, 0].legend(labelled.values(), labelled.keys(), fontsize=7, loc='lower left')
-    fig.suptitle('Squats on ISO 3095 - 6 dB rails, 1 kHz: at 30 m/s the band ends at '
-                 'v/(0.32 fs) = 9.4 cm (Nyquist 2v/fs = 6 cm)', fontsize=9)
+    fig.suptitle('Squats on ISO 3095 - 6 dB rails, 1 kHz (at 30 m/s the band ends at '
+                 'v/(0.32 fs) = 9.4 cm): on rigid track at 30 m/s the wheels also fly off the '
+                 'random roughness', fontsize=9)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)
     print(f'wrote {args.out}')

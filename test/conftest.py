@@ -33,6 +33,11 @@ def reduced(full):
     return mdl.reduced_model(full)
 
 
+def params_for(name, params):
+    """``params`` with the filter told the track, as a user would, if the scenario has one."""
+    return replace(params, track='ballasted') if load_scenario(name).track else params
+
+
 @pytest.fixture(scope='session')
 def runs(tmp_path_factory):
     """Simulate each scenario once per session; returns a getter of (bag, vehicle)."""

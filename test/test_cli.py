@@ -50,3 +50,36 @@ def test_wrong_vehicle_files_exit_nonzero_with_one_line(tmp_path):
         assert len(lines) == 1 and message in lines[0] and 'Traceback' not in out.stderr
     out = run('model', '--vehicle', str(tmp_path / 'missing.yaml'))
     assert out.returncode == 2 and 'file not found' in out.stderr
+
+
+def test_model_on_ballasted_track_has_the_track_modes():
+    out = run('model', '--track', 'ballasted', '--json')
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data['track'] == 'flexible' and data['reduced_states'] == 64
+    assert 'rail' in ' '.join(data['reduced_mode_labels'])
+    assert 'sleeper' in ' '.join(data['reduced_mode_labels'])
+
+
+def test_wrong_tracks_exit_nonzero_with_one_line(tmp_path):
+    unknown = tmp_path / 'unknown.yaml'
+    unknown.write_text('track: {rail_mass_kg: 60.0, pad_stifness_n_per_m: 6.5e7}\n')
+    negative = tmp_path / 'negative.yaml'
+    negative.write_text('track: {ballast_stiffness_n_per_m: -1.8e8}\n')
+    params = tmp_path / 'params.yaml'
+    params.write_text('track: 3\n')
+    cases = [
+        (['model', '--track', 'gravel'], "track 'gravel': no such track file"),
+        (['model', '--track', str(unknown)], 'track.pad_stifness_n_per_m: unknown parameter'),
+        (['model', '--track', str(negative)], 'track.ballast_stiffness_n_per_m: must be > 0'),
+        (['process', str(tmp_path), '--vehicle', str(VEHICLES / 'manchester_coach.yaml'),
+          '--out', str(tmp_path / 'o'), '--params', str(params)],
+         'track: must be a name or a path'),
+        (['process', str(tmp_path), '--vehicle', str(VEHICLES / 'manchester_coach.yaml'),
+          '--out', str(tmp_path / 'o'), '--track', 'gravel'], "track 'gravel'"),
+    ]
+    for args, message in cases:
+        out = run(*args)
+        lines = out.stderr.strip().splitlines()
+        assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
+        assert not (tmp_path / 'o').exists()

@@ -65,3 +65,21 @@ def test_discrete_model_keeps_feedthrough_and_stability(reduced, method):
     # The DKF input stage gains through D: it must be well conditioned.
     assert np.linalg.cond(d.D) < 2.0
     assert np.abs(np.diag(d.D)).min() > 1e5
+
+
+def test_prewarping_on_track_places_the_rails_too(coach):
+    """With a track the rails (~710 Hz) fold into the band too; scaled, within 1.6 dB to 0.32 fs.
+
+    Measured: prewarped 0.4-1.5 dB, plain Tustin +22 dB at 320 Hz; without the rail scaling
+    the prewarped model was up to 5.9 dB high.
+    """
+    on_track = mdl.reduced_model(mdl.full_model(coach, mdl.Track()))
+    f_hz = np.linspace(20.0, 0.32 * FS_HZ, 200)
+    H_c = frequency_response(mdl.state_space(on_track), f_hz)
+    for method, low, high in (('tustin_prewarped', 0.0, 1.6), ('tustin', 10.0, np.inf)):
+        d = discrete_model(on_track, FS_HZ, method)
+        H_d = frequency_response(d, f_hz)
+        error_db = max(np.abs(20 * np.log10(np.abs(H_d[:, i, i] / H_c[:, i, i]))).max()
+                       for i in range(8))
+        assert low < error_db < high, (method, error_db)
+        assert np.abs(np.linalg.eigvals(d.A)).max() < 1.0 and np.linalg.cond(d.D) < 2.0

@@ -16,19 +16,21 @@ from train_rough_ros.params import load_params
 from train_rough_ros.process import process_bag
 from train_rough_ros.sim.scenario import load_scenario
 
-from conftest import ROOT
+from conftest import params_for, ROOT
 
 PARAMS = load_params(ROOT / 'config' / 'estimator.yaml')
 
 
 def _process(runs, tmp_path, name, params=PARAMS, **changes):
     bag, vehicle = runs(name, **changes)
-    return process_bag(bag, vehicle, tmp_path / 'out', params, figure=False)
+    return process_bag(bag, vehicle, tmp_path / 'out', params_for(name, params), figure=False)
 
 
-@pytest.mark.parametrize('name', ['default', 'fast', 'variable_speed'])
+@pytest.mark.parametrize('name', ['default', 'fast', 'variable_speed', 'flexible_track'])
 def test_roughness_matches_truth(runs, tmp_path, name):
+    # fast and flexible_track run on ballasted track; the filter is told (params_for).
     summary = _process(runs, tmp_path, name)
+    assert summary['model_states'] == (64 if load_scenario(name).track else 32)
     assert set(summary['accuracy']) == {'left', 'right'}
     for rail, acc in summary['accuracy'].items():
         assert acc['correlation'] >= 0.9, (rail, acc['correlation'])

@@ -117,3 +117,34 @@ def test_output_is_second_derivative_of_axle_box_displacement(reduced):
     y = ss.C @ sol.y + ss.D @ np.array([roughness(tk) for tk in t]).T
     err = accel_fd - y[sensor, 1:-1]
     assert np.abs(err).max() < 1e-3 * np.abs(y[sensor]).max()
+
+
+def test_track_model_adds_a_rail_and_a_sleeper_under_each_wheel(coach, full):
+    track_full = mdl.full_model(coach, mdl.Track())
+    track_reduced = mdl.reduced_model(track_full)
+    assert track_full.n_dof == 41 and track_reduced.n_dof == 32
+    assert mdl.state_space(track_reduced).n_states == 64       # the study's reduced size
+    # The vehicle block is the rigid-track model's: the track only hangs below the contacts.
+    assert np.allclose(track_full.K[:25, :25], full.K)
+    assert np.allclose(track_full.M[:25, :25], full.M)
+    assert np.array_equal(track_full.static_wheel_load_n, full.static_wheel_load_n)
+    rails = [track_full.dof_names.index(f'rail {j} {s}') for j in range(1, 5)
+             for s in ('left', 'right')]
+    assert np.array_equal(track_full.G_contact[:, rails], -np.eye(8))
+    assert np.all(np.linalg.eigvalsh(track_full.K) > 0)
+
+
+def test_a_very_stiff_track_is_rigid_track(coach, reduced):
+    """Pads and ballast 10^5 times stiffer, track masses 10^5 lighter: the rigid response.
+
+    Measured: 0.4 % at most (10^4: 3.9 %, near the 166 Hz wheelset-on-contact resonance).
+    """
+    stiff = mdl.Track(rail_mass_kg=6e-4, pad_stiffness_n_per_m=6.5e12, sleeper_mass_kg=1.25e-3,
+                      ballast_stiffness_n_per_m=1.8e13)
+    on_track = mdl.reduced_model(mdl.full_model(coach, stiff))
+    f_hz = np.linspace(10, 300, 59)
+    H_rigid = frequency_response(mdl.state_space(reduced), f_hz)
+    H_track = frequency_response(mdl.state_space(on_track), f_hz)
+    paths = np.abs(H_rigid).max(axis=0) > 0           # a sensor and its own wheelset's wheels
+    assert paths.sum() == 16
+    assert np.abs(np.abs(H_track[:, paths] / H_rigid[:, paths]) - 1).max() < 0.01

@@ -139,6 +139,7 @@ def test_live_profile_matches_offline_processing(dds_run):
      'wheelset must be 1..4'),
     (['-p', 'input_queue_depth:=50'], 'holds less than 4 processing periods'),
     (['-p', 'sensor_frame_ids:=[a, b]'], 'sensor_frame_ids has 2 entries for 8 sensors'),
+    (['-p', 'track:=gravel'], "track 'gravel': no such track file"),
 ])
 def test_wrong_parameter_stops_the_node_with_one_line(args, message):
     node = _node(200 + os.getpid() % 30, *args)

@@ -14,7 +14,8 @@ from .paths import default_vehicle_path
 def _cmd_model(args) -> int:
     from .summary import format_model_summary, model_summary
     from .vehicle import load_vehicle
-    summary = model_summary(load_vehicle(args.vehicle))
+    from .track_file import load_track
+    summary = model_summary(load_vehicle(args.vehicle), load_track(args.track))
     print(json.dumps(summary, indent=2) if args.json else format_model_summary(summary))
     return 0
 
@@ -36,13 +37,19 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
-def _load_params(path):
-    from .params import EstimatorParams, load_params
+def _load_params(path, track=None):
+    """Load the parameter file (default config/estimator.yaml); ``track`` replaces its track."""
+    from dataclasses import replace
+    from .params import EstimatorParams, load_params, params_from_dict
     from .paths import config_path
     if path:
-        return load_params(path)
-    default = config_path('estimator.yaml')
-    return load_params(default) if default.is_file() else EstimatorParams()
+        params = load_params(path)
+    else:
+        default = config_path('estimator.yaml')
+        params = load_params(default) if default.is_file() else EstimatorParams()
+    if track is not None:
+        params = replace(params, track=params_from_dict({'track': track}, '--track').track)
+    return params
 
 
 def _cmd_process(args) -> int:
@@ -50,7 +57,7 @@ def _cmd_process(args) -> int:
     from .progress import Progress
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
-    params = _load_params(args.params)
+    params = _load_params(args.params, args.track)
     summary = process_bag(args.bag, vehicle, args.out, params,
                           progress=Progress('process', enabled=not args.quiet))
     print(format_process_summary(summary, args.out))
@@ -63,7 +70,8 @@ def format_process_summary(summary, out_dir) -> str:
              f"sensors, {summary['duration_s']:.1f} s of data in {summary['processing_s']:.1f} s "
              f"({summary['realtime_factor']:.0f}x real time; filter alone "
              f"{summary['filter_realtime_factor']:.0f}x)",
-             f"model: {summary['model']} ({summary['model_states']} states), filter: "
+             f"model: {summary['model']} ({summary['model_states']} states, "
+             f"{summary.get('track', 'rigid')} track), filter: "
              f"{summary['filter']}, band {summary['identifiable_band_m'][0] * 100:.1f} cm to "
              f"{summary['identifiable_band_m'][1]:g} m, odometry scale error "
              f"{summary['odometry_scale_error'] * 100:+.4f} %"]
@@ -100,7 +108,7 @@ def _cmd_tune(args) -> int:
     from .tune import l_curve, l_curve_figure
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
-    params = _load_params(args.params)
+    params = _load_params(args.params, args.track)
     result = l_curve(args.bag, vehicle, params,
                      progress=Progress('tune', enabled=not args.quiet))
     out = Path(args.out)
@@ -160,7 +168,7 @@ def _cmd_demo(args) -> int:
     out = Path(args.out) / 'processed'
     print(f'\ntrain-rough demo: processing {bag} into {out}')
     _cmd_process(argparse.Namespace(bag=str(bag), vehicle=str(vehicle_path), out=str(out),
-                                    params=None, quiet=False))
+                                    params=None, track=None, quiet=False))
     print(f'\ntrain-rough demo: look at {out / "roughness.png"}')
     return 0
 
@@ -176,6 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--vehicle', default=str(default_vehicle_path()),
                    help='vehicle YAML file (default: the Manchester coach)')
     p.add_argument('--json', action='store_true', help='print a JSON object')
+    p.add_argument('--track', default='rigid',
+                   help='track under the wheels: rigid (default), ballasted (config/tracks/) '
+                   'or a track YAML file')
     p.set_defaults(func=_cmd_model)
 
     p = sub.add_parser('simulate', help='simulate a scenario into a bag with its truth')
@@ -190,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--vehicle', required=True, help='vehicle YAML file')
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
+    p.add_argument('--track', help='track under the wheels for the filter\'s model: rigid, '
+                   'ballasted (config/tracks/) or a track YAML file; default: the parameters\' '
+                   '(rigid)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_process)
 
@@ -197,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='rosbag2 directory')
     p.add_argument('--vehicle', required=True, help='vehicle YAML file')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
+    p.add_argument('--track', help='track under the wheels for the filter\'s model: rigid, '
+                   'ballasted (config/tracks/) or a track YAML file; default: the parameters\' '
+                   '(rigid)')
     p.add_argument('--out', default='tune_out', help='folder for lcurve.png and lcurve.json')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_tune)

@@ -112,6 +112,14 @@ def with_bearing_scale(model: SecondOrderModel, scale: float) -> SecondOrderMode
                    bearing_c_ns_per_m=np.sqrt(scale) * model.bearing_c_ns_per_m)
 
 
+def with_rail_mass_scale(model: SecondOrderModel, scale: float) -> SecondOrderModel:
+    """``model`` with every rail mass (a track model's) times ``scale``."""
+    rails = [i for i, name in enumerate(model.dof_names) if name.startswith('rail ')]
+    M = model.M.copy()
+    M[rails, rails] *= scale
+    return replace(model, M=M)
+
+
 def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 0.32),
                     n_freq: int = 41) -> SecondOrderModel:
     """Return the model Tustin should discretise: contact modes prewarped, bearing matched.
@@ -122,7 +130,9 @@ def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 
     too high. The bearing stiffness is therefore scaled (a 1-D search over 0.5..20) so that
     the discrete response of each axle box to its own wheel matches the continuous one best
     (least rms dB error) between ``band_fraction`` of ``fs``; for each candidate the
-    contact modes are prewarped by :func:`contact_prewarped_model`.
+    contact modes are prewarped by :func:`contact_prewarped_model`. A track model's rail
+    masses ride on the contact spring at ~710 Hz, which Tustin folds to ~370 Hz (+2..6 dB
+    from 150 Hz up); their mass is scaled likewise (0.05..1): within 1.5 dB up to 0.32 fs.
     """
     if model.bearing_coupling is None or model.bearing_k_n_per_m <= 0:
         return contact_prewarped_model(model, fs_hz)
@@ -130,30 +140,42 @@ def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 
     reference = frequency_response(state_space(model), f_hz)
     pairs = _own_wheel_paths(model)
 
-    def error_db(scale: float):
-        candidate = contact_prewarped_model(with_bearing_scale(model, scale), fs_hz)
+    def error_db(bearing: float, rail: float):
+        candidate = contact_prewarped_model(
+            with_rail_mass_scale(with_bearing_scale(model, bearing), rail), fs_hz)
         response = frequency_response(tustin(state_space(candidate), fs_hz), f_hz)
         ratio = np.array([response[:, o, i] / reference[:, o, i] for o, i in pairs])
         return float(np.sqrt(np.mean((20 * np.log10(np.abs(ratio))) ** 2))), candidate
 
-    scales = np.geomspace(0.5, 20.0, 13)
-    errors = [error_db(scale)[0] for scale in scales]
+    bearing = _search(lambda b: error_db(b, 1.0)[0], 0.5, 20.0)
+    rail = 1.0
+    if any(name.startswith('rail ') for name in model.dof_names):
+        # The error is flat in the bearing scale beyond ~10 once the rails are placed (0.71 dB
+        # rms at 10, 0.60 at 20 for the default coach): one pass is enough.
+        rail = _search(lambda r: error_db(bearing, r)[0], 0.05, 1.0, grid=7)
+    return error_db(bearing, rail)[1]
+
+
+def _search(error, lo: float, hi: float, grid: int = 13) -> float:
+    """Minimise ``error`` over ``[lo, hi]``: a log grid, then golden section (10 steps)."""
+    scales = np.geomspace(lo, hi, grid)
+    errors = [error(scale) for scale in scales]
     best = int(np.argmin(errors))
     lo, hi = scales[max(best - 1, 0)], scales[min(best + 1, len(scales) - 1)]
     # Golden-section refinement between the neighbours, one new evaluation per step.
     ratio = (np.sqrt(5.0) - 1.0) / 2.0
     m1, m2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
-    e1, e2 = error_db(m1)[0], error_db(m2)[0]
+    e1, e2 = error(m1), error(m2)
     for _ in range(10):
         if e1 < e2:
             hi, m2, e2 = m2, m1, e1
             m1 = hi - ratio * (hi - lo)
-            e1 = error_db(m1)[0]
+            e1 = error(m1)
         else:
             lo, m1, e1 = m1, m2, e2
             m2 = lo + ratio * (hi - lo)
-            e2 = error_db(m2)[0]
-    return error_db(0.5 * (lo + hi))[1]
+            e2 = error(m2)
+    return 0.5 * (lo + hi)
 
 
 def _own_wheel_paths(model: SecondOrderModel):

@@ -21,6 +21,7 @@ from .dkf import Covariances, DualKalmanFilter, SteadyStateDKF
 from .params import EstimatorParams
 from .preprocess import BiasRemover
 from .profile import apply_bandpass, bandpass_taps, RailFuser, rails_of_wheels, WheelGrid
+from .track_file import load_track
 from .vehicle import Vehicle
 
 
@@ -62,13 +63,15 @@ def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,
 
 @lru_cache(maxsize=8)
 def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str,
-                 inputs: Tuple[int, ...]):
+                 inputs: Tuple[int, ...], track: Optional[mdl.Track] = None):
     """Return the linear model (``full`` or ``reduced``) and its discrete state space.
 
-    Memoised: the prewarped discretisation searches the bearing stiffness (~0.1 s), and
-    ``tune`` and the tests ask for the same model again and again.
+    On ``track`` (a :class:`~train_rough_ros.model.Track`) if given, else on rigid track.
+    Memoised: the prewarped discretisation searches the bearing stiffness (~0.1 s; with a
+    track also the rail mass, ~0.5 s), and ``tune`` and the tests ask for the same model again
+    and again.
     """
-    full = mdl.full_model(vehicle)
+    full = mdl.full_model(vehicle, track)
     linear = full if model == 'full' else mdl.reduced_model(full)
     ss = discrete_model(linear, fs_hz, discretization, list(inputs))
     for matrix in (ss.A, ss.B, ss.C, ss.D):
@@ -85,7 +88,8 @@ class RoughnessEstimator:
         self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
         self.inputs = [s.axle_box_index for s in vehicle.sensors]
         self.linear_model, self.ss = filter_model(vehicle, params.model, fs_hz,
-                                                  params.discretization, tuple(self.inputs))
+                                                  params.discretization, tuple(self.inputs),
+                                                  load_track(params.track))
         r = params.r_mps2_sq or r_mps2_sq or params.default_r_mps2_sq
         self.covariances = Covariances(q_p=np.full(len(self.inputs), params.q_p_m2),
                                        q_x=params.q_x, r=np.full(len(vehicle.sensors), r))

@@ -68,6 +68,60 @@ def _side_sign(side: str) -> float:
 
 
 @dataclass(frozen=True)
+class Track:
+    """Discretely supported track under each wheel, lumped (Zhai 2009, Table 1 style values).
+
+    Per wheel a rail mass on a pad (spring and dashpot) on a sleeper mass on the ballast. The
+    simulator's flexible track and the filter's optional track model share this description.
+    """
+
+    rail_mass_kg: float = 60.0          # effective rail mass under one wheel
+    pad_stiffness_n_per_m: float = 6.5e7
+    pad_damping_ns_per_m: float = 7.5e4
+    sleeper_mass_kg: float = 125.0      # half sleeper
+    ballast_stiffness_n_per_m: float = 1.8e8
+    ballast_damping_ns_per_m: float = 6.0e4
+
+
+def track_dof_names() -> List[str]:
+    """Names of the 16 track DOFs appended by a track model: 8 rails, then 8 sleepers."""
+    wheels = [f'{j} {s}' for j in range(1, N_WHEELSETS + 1) for s in SIDES]
+    return [f'rail {w}' for w in wheels] + [f'sleeper {w}' for w in wheels]
+
+
+def with_track(K: np.ndarray, C: np.ndarray, G: np.ndarray, masses: np.ndarray,
+               track: Track):
+    """Append a rail and a sleeper under each of the ``G.shape[0]`` wheels to a model.
+
+    ``K, C`` (n, n) without contacts, ``G`` (n_w, n) wheel displacement at each contact,
+    ``masses`` (n,). Returns the enlarged ``K, C, G, masses``: the contact now opens by the
+    wheel's displacement minus its rail's (``G[j, rail_j] = -1``), the pad ties rail to
+    sleeper, the ballast the sleeper to the ground.
+    """
+    n_w, n_v = G.shape
+    n = n_v + 2 * n_w
+    K2, C2 = np.zeros((n, n)), np.zeros((n, n))
+    K2[:n_v, :n_v], C2[:n_v, :n_v] = K, C
+    G2 = np.zeros((n_w, n))
+    G2[:, :n_v] = G
+    for j in range(n_w):
+        rail, sleeper = n_v + j, n_v + n_w + j
+        G2[j, rail] = -1.0                   # a rail pushed down opens the contact
+        pad = np.zeros(n)
+        pad[rail], pad[sleeper] = 1.0, -1.0
+        ballast = np.zeros(n)
+        ballast[sleeper] = 1.0
+        for g, k, c in ((pad, track.pad_stiffness_n_per_m, track.pad_damping_ns_per_m),
+                        (ballast, track.ballast_stiffness_n_per_m,
+                         track.ballast_damping_ns_per_m)):
+            K2 += k * np.outer(g, g)
+            C2 += c * np.outer(g, g)
+    masses = np.concatenate([masses, np.full(n_w, track.rail_mass_kg),
+                             np.full(n_w, track.sleeper_mass_kg)])
+    return K2, C2, G2, masses
+
+
+@dataclass(frozen=True)
 class SecondOrderModel:
     """``M u'' + C u' + K u = W K_H r``: matrices of a (full or reduced) linear vehicle model.
 
@@ -209,26 +263,37 @@ def static_wheel_loads_n(vehicle: Vehicle) -> np.ndarray:
     return loads
 
 
-def full_model(vehicle: Vehicle) -> SecondOrderModel:
-    """Assemble the full 25-DOF linear model of ``vehicle`` (seed eq. 1)."""
+def full_model(vehicle: Vehicle, track: Optional[Track] = None) -> SecondOrderModel:
+    """Assemble the full 25-DOF linear model of ``vehicle`` (seed eq. 1).
+
+    With ``track``, 16 track DOFs follow (:func:`with_track`): 41 DOF. The static wheel loads,
+    hence ``k_H``, do not change: the track carries the vehicle's weight below the contact.
+    """
     K_s, C = suspension_matrices(vehicle)
     G = contact_geometry(vehicle)
+    masses = np.diag(mass_matrix(vehicle))
+    names = dof_names()
+    if track is not None:
+        K_s, C, G, masses = with_track(K_s, C, G, masses, track)
+        names += track_dof_names()
+    n = len(masses)
     loads = static_wheel_loads_n(vehicle)
     k_h = hertz_linear_stiffness_n_per_m(vehicle.contact.hertz_constant_n_per_m1p5, loads)
     K = K_s + G.T @ (k_h[:, None] * G)
     K = 0.5 * (K + K.T)  # exact symmetry, whatever the rounding of the products
     c_h = vehicle.contact.damping_ns_per_m
     C = C + c_h * G.T @ G
-    bearings = np.array([g for g, k, c in suspension_elements(vehicle, only='bearing')])
-    sensor_rows = np.zeros((len(vehicle.sensors), N_DOF))
+    bearings = np.array([np.pad(g, (0, n - N_DOF))
+                         for g, k, c in suspension_elements(vehicle, only='bearing')])
+    sensor_rows = np.zeros((len(vehicle.sensors), n))
     for i, sensor in enumerate(vehicle.sensors):
         sensor_rows[i, axle_box_dof(sensor.wheelset, sensor.side)] = 1.0
     return SecondOrderModel(
-        M=mass_matrix(vehicle), C=C, K=K, K_suspension=K_s, G_contact=G, k_h_n_per_m=k_h,
-        sensor_rows=sensor_rows, dof_names=tuple(dof_names()),
+        M=np.diag(masses), C=C, K=K, K_suspension=K_s, G_contact=G, k_h_n_per_m=k_h,
+        sensor_rows=sensor_rows, dof_names=tuple(names),
         wheel_names=tuple(vehicle.wheel_names()),
         sensor_names=tuple(s.name for s in vehicle.sensors), static_wheel_load_n=loads,
-        dofs=tuple(range(N_DOF)), c_h_ns_per_m=c_h, bearing_coupling=bearings,
+        dofs=tuple(range(n)), c_h_ns_per_m=c_h, bearing_coupling=bearings,
         bearing_k_n_per_m=vehicle.bearing.stiffness_n_per_m,
         bearing_c_ns_per_m=vehicle.bearing.damping_ns_per_m)
 
@@ -239,15 +304,16 @@ def reduced_model(full: SecondOrderModel) -> SecondOrderModel:
     Partition ``u = [u^u; u^l]``; the lower part obeys
     ``m^l u^l'' + c^l u^l' + k^l u^l = W^l K_H r - (c^lu u^u' + k^lu u^u)``. Dropping the
     interface force (the upper part held fixed) leaves the blocks ``m^l, c^l, k^l`` of the full
-    matrices: the primary springs now tie the axle boxes to a fixed bogie frame.
+    matrices: the primary springs now tie the axle boxes to a fixed bogie frame. A track model,
+    if any, belongs to the lower part (it carries the input).
     """
-    lower = [full.dofs.index(d) for d in LOWER_DOFS]
+    lower = [i for i, d in enumerate(full.dofs) if d not in UPPER_DOFS]   # + any track
     block = np.ix_(lower, lower)
     return replace(
         full, M=full.M[block], C=full.C[block], K=full.K[block],
         K_suspension=full.K_suspension[block], G_contact=full.G_contact[:, lower],
         sensor_rows=full.sensor_rows[:, lower], bearing_coupling=full.bearing_coupling[:, lower],
-        dof_names=tuple(full.dof_names[i] for i in lower), dofs=tuple(LOWER_DOFS))
+        dof_names=tuple(full.dof_names[i] for i in lower), dofs=tuple(full.dofs[i] for i in lower))
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Optional
 
 from .errors import UserError
+from .track_file import load_track
 from .yamlio import load_yaml
 
 FILTERS = ('steady_state', 'time_varying')
@@ -19,6 +20,7 @@ class EstimatorParams:
     """Everything the estimator can be told; each name carries its unit."""
 
     model: str = 'reduced'                 # reduced (wheelsets + axle boxes) or full
+    track: str = 'rigid'                   # rigid, or a track file's name or path (ballasted)
     filter: str = 'steady_state'           # steady_state (constant gains) or time_varying
     discretization: str = 'tustin_prewarped'
     q_p_m2: float = 1e-11                  # input random-walk variance per sample (m^2)
@@ -63,7 +65,11 @@ def params_from_dict(data: dict, source: str = '<memory>',
         if name not in known:
             raise UserError(f'{source}: {name}: unknown parameter')
         default = getattr(EstimatorParams(), name)
-        if name in _CHOICES:
+        if name == 'track':
+            if not isinstance(value, str):
+                raise UserError(f'{source}: track: must be a name or a path, got {value!r}')
+            load_track(value)                  # a wrong one fails here, in one line
+        elif name in _CHOICES:
             if value not in _CHOICES[name]:
                 raise UserError(f'{source}: {name}: must be one of {_CHOICES[name]}, '
                                 f'got {value!r}')

@@ -1,18 +1,19 @@
 """Text and JSON summaries of the vehicle model (``train-rough model``)."""
-from typing import Dict
+from typing import Dict, Optional
 
 from . import model as mdl
 from .vehicle import Vehicle
 
 
-def model_summary(vehicle: Vehicle) -> Dict:
+def model_summary(vehicle: Vehicle, track: Optional[mdl.Track] = None) -> Dict:
     """Everything ``train-rough model --json`` prints: sizes, names and frequencies."""
-    full = mdl.full_model(vehicle)
+    full = mdl.full_model(vehicle, track)
     reduced = mdl.reduced_model(full)
     full_modes = mdl.modes(full)
     reduced_modes = mdl.modes(reduced)
     return {
         'vehicle': vehicle.name,
+        'track': 'rigid' if track is None else 'flexible',
         'full_dofs': full.n_dof,
         'full_states': 2 * full.n_dof,
         'reduced_dofs': reduced.n_dof,
@@ -33,10 +34,12 @@ def model_summary(vehicle: Vehicle) -> Dict:
 def format_model_summary(summary: Dict) -> str:
     """Human-readable form of :func:`model_summary`, with the modes grouped by kind."""
     lines = [
-        f"vehicle: {summary['vehicle']}",
+        f"vehicle: {summary['vehicle']}, on {summary['track']} track",
         f"full model:    {summary['full_dofs']} DOF, {summary['full_states']} states",
         f"reduced model: {summary['reduced_dofs']} DOF, {summary['reduced_states']} states "
-        '(wheelsets + axle boxes; bogie frames held fixed)',
+        '(wheelsets + axle boxes' + (', rail and sleeper under each wheel'
+                                     if summary['track'] != 'rigid' else '')
+        + '; bogie frames held fixed)',
         f"inputs ({len(summary['inputs'])}): roughness under each wheel, m: "
         + ', '.join(summary['inputs']),
         f"outputs ({len(summary['outputs'])}): axle-box vertical acceleration, m/s^2: "

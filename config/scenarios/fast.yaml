@@ -1,11 +1,13 @@
-# Higher speed: 30 m/s (108 km/h); the shortest identifiable wavelength grows to 2v/fs = 6 cm.
+# Higher speed: 30 m/s (108 km/h) on ballasted track; the Nyquist wavelength grows to
+# 2v/fs = 6 cm. Process with `--track ballasted` (the filter's model then has the track too).
+# On rigid track the wheels would bounce off the rail at this speed: see fast_rigid_track.
 name: fast
-description: Manchester coach, 8 sensors, 30 m/s, 1 km rigid track at ISO 3095 -6 dB, 4 welds + 4 squats
+description: Manchester coach, 8 sensors, 30 m/s, 1 km ballasted track at ISO 3095 -6 dB, 4 welds + 4 squats
 vehicle: manchester_coach.yaml      # a file in config/vehicles/ or a path
 length_m: 1000.0                    # distance travelled by the odometry reference point
 start_chainage_m: 0.0
 speed: {kind: constant, speed_mps: 30.0}
-level_offset_db: -6.0               # rigid track: at ISO 3095 + 0 dB the wheels start to lift
+level_offset_db: -6.0               # as the other scenarios
 roughness_seed: 1
 run_in_m: 20.0                      # smooth rail, then a 20 m raised-cosine rise
 defects:                            # depth_m positive; a weld may be a peak (peak: true)
@@ -24,5 +26,12 @@ sensors:
   noise_std_mps2: 0.05
   bias_std_mps2: 0.2
 odometry: {rate_hz: 100.0, scale_error: 0.0}
+track:                              # ballasted, as config/tracks/ballasted.yaml
+  rail_mass_kg: 60.0
+  pad_stiffness_n_per_m: 6.5e7
+  pad_damping_ns_per_m: 7.5e4
+  sleeper_mass_kg: 125.0
+  ballast_stiffness_n_per_m: 1.8e8
+  ballast_damping_ns_per_m: 6.0e4
 internal_rate_hz: 20000.0           # RK4 step 50 us
 wheel_envelope: true                # wheels ride on the rail seen through their radius

@@ -1,6 +1,7 @@
 # Ballasted track under each wheel (rail on pad, sleeper on ballast: Zhai's vertical model,
 # lumped): the pads damp the wheelset-on-contact mode, so worn-rail roughness (+10 dB) keeps the
-# wheels on the rail. The filter still assumes rigid track: a model error on purpose.
+# wheels on the rail. Process with `--track ballasted`; with the default rigid track the
+# filter's model lacks the track (a model error; README).
 name: flexible_track
 description: Manchester coach, 8 sensors, 20 m/s, 1 km flexible track at ISO 3095 +10 dB, 4 welds + 4 squats
 vehicle: manchester_coach.yaml      # a file in config/vehicles/ or a path

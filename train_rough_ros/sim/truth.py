@@ -22,16 +22,9 @@ from ..jit import njit
 from ..vehicle import GRAVITY_MPS2, Vehicle
 
 
-@dataclass(frozen=True)
-class FlexibleTrack:
-    """Discretely supported track under each wheel, lumped (Zhai 2009, Table 1 style values)."""
-
-    rail_mass_kg: float = 60.0          # effective rail mass under one wheel
-    pad_stiffness_n_per_m: float = 6.5e7
-    pad_damping_ns_per_m: float = 7.5e4
-    sleeper_mass_kg: float = 125.0      # half sleeper
-    ballast_stiffness_n_per_m: float = 1.8e8
-    ballast_damping_ns_per_m: float = 6.0e4
+# The flexible track (rail mass on a pad, sleeper on ballast under each wheel) is described
+# and assembled as in the filter's optional track model; the truth adds the nonlinear contact.
+FlexibleTrack = mdl.Track
 
 
 @dataclass(frozen=True)
@@ -62,29 +55,9 @@ def build_truth_system(vehicle: Vehicle, track: Optional[FlexibleTrack] = None) 
     G = mdl.contact_geometry(vehicle)
     n_v = len(m)
     if track is not None:
-        n_w = G.shape[0]
-        n = n_v + 2 * n_w
-        K2, C2 = np.zeros((n, n)), np.zeros((n, n))
-        K2[:n_v, :n_v], C2[:n_v, :n_v] = K, C
-        G2 = np.zeros((n_w, n))
-        G2[:, :n_v] = G
-        m = np.concatenate([m, np.full(n_w, track.rail_mass_kg),
-                            np.full(n_w, track.sleeper_mass_kg)])
-        for j in range(n_w):
-            rail, sleeper = n_v + j, n_v + n_w + j
-            G2[j, rail] = -1.0                   # a rail pushed down opens the contact
-            for (a, b), k, c in (((rail, sleeper), track.pad_stiffness_n_per_m,
-                                  track.pad_damping_ns_per_m),
-                                 ((sleeper, None), track.ballast_stiffness_n_per_m,
-                                  track.ballast_damping_ns_per_m)):
-                g = np.zeros(n)
-                g[a] = 1.0
-                if b is not None:
-                    g[b] = -1.0
-                K2 += k * np.outer(g, g)
-                C2 += c * np.outer(g, g)
-        f_g = np.concatenate([f_g, -GRAVITY_MPS2 * m[n_v:]])
-        K, C, G = K2, C2, G2
+        K, C, G, m_all = mdl.with_track(K, C, G, m, track)
+        f_g = np.concatenate([f_g, -GRAVITY_MPS2 * m_all[n_v:]])
+        m = m_all
     boxes = np.array([mdl.axle_box_dof(j, s) for j in range(1, 5) for s in ('left', 'right')])
     return TruthSystem(m_kg=m, K=K, C=C, f_gravity_n=f_g, G=G,
                        hertz_constant=vehicle.contact.hertz_constant_n_per_m1p5,

@@ -1,0 +1,31 @@
+# `fast` on rigid track: what happens without the track's flexibility. At 30 m/s the random
+# roughness alone lifts the wheels off the rail ~20 times per km and rail (truth/contact_loss.csv),
+# and the squats cannot be told from those lifts (README, detection limits). Process with the
+# default (rigid) track.
+name: fast_rigid_track
+description: Manchester coach, 8 sensors, 30 m/s, 1 km rigid track at ISO 3095 -6 dB, 4 welds + 4 squats
+vehicle: manchester_coach.yaml      # a file in config/vehicles/ or a path
+length_m: 1000.0                    # distance travelled by the odometry reference point
+start_chainage_m: 0.0
+speed: {kind: constant, speed_mps: 30.0}
+level_offset_db: -6.0               # rigid track: at ISO 3095 + 0 dB the wheels start to lift
+roughness_seed: 1
+run_in_m: 20.0                      # smooth rail, then a 20 m raised-cosine rise
+defects:                            # depth_m positive; a weld may be a peak (peak: true)
+  - {chainage_m: 150.0, rail: left, kind: weld, depth_m: 0.3e-3, length_m: 0.6}
+  - {chainage_m: 260.0, rail: right, kind: squat, depth_m: 1.0e-3, length_m: 0.05}
+  - {chainage_m: 380.0, rail: right, kind: weld, depth_m: 0.2e-3, length_m: 0.8, peak: true}
+  - {chainage_m: 470.0, rail: left, kind: squat, depth_m: 0.8e-3, length_m: 0.06}
+  - {chainage_m: 590.0, rail: left, kind: weld, depth_m: 0.4e-3, length_m: 0.4}
+  - {chainage_m: 700.0, rail: right, kind: squat, depth_m: 1.2e-3, length_m: 0.04}
+  - {chainage_m: 820.0, rail: right, kind: weld, depth_m: 0.25e-3, length_m: 0.9}
+  - {chainage_m: 910.0, rail: left, kind: squat, depth_m: 0.6e-3, length_m: 0.07}
+sensors:
+  rate_hz: 1000.0
+  aa_cutoff_hz: 400.0               # causal Butterworth anti-alias filter
+  aa_order: 4
+  noise_std_mps2: 0.05
+  bias_std_mps2: 0.2
+odometry: {rate_hz: 100.0, scale_error: 0.0}
+internal_rate_hz: 20000.0           # RK4 step 50 us
+wheel_envelope: true                # wheels ride on the rail seen through their radius

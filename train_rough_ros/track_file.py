@@ -1,0 +1,59 @@
+"""Track files (``config/tracks/*.yaml``): the track under the wheels, for the filter's model.
+
+``rigid`` (no file) leaves the track out of the model; any other name is a file in
+``config/tracks/`` (``ballasted``), or a path to one. A file holds a ``track:`` mapping of the
+fields of :class:`train_rough_ros.model.Track`, units in the names.
+"""
+from dataclasses import fields
+from pathlib import Path
+from typing import Optional
+
+from .errors import UserError
+from .model import Track
+from .paths import config_path
+from .yamlio import load_yaml
+
+RIGID = 'rigid'
+
+
+def track_names() -> list:
+    """Names a track may be given by: ``rigid`` and the files in ``config/tracks/``."""
+    return [RIGID] + sorted(p.stem for p in config_path('tracks').glob('*.yaml'))
+
+
+def track_path(spec: str) -> Path:
+    """Return the file ``spec`` names: a path, or a name in ``config/tracks/``."""
+    if spec.endswith(('.yaml', '.yml')) or '/' in spec:
+        return Path(spec)
+    return config_path('tracks', f'{spec}.yaml')
+
+
+def load_track(spec: str) -> Optional[Track]:
+    """Return the track ``spec`` names, or None for ``rigid``; a bad one is a ``UserError``."""
+    if spec == RIGID:
+        return None
+    path = track_path(spec)
+    if not path.is_file():
+        raise UserError(f"track {spec!r}: no such track file (names: "
+                        f"{', '.join(track_names())}; or a path to a .yaml file)")
+    data = load_yaml(path)
+    return track_from_dict(data.get('track', data) if isinstance(data, dict) else data, str(path))
+
+
+def track_from_dict(data, source: str) -> Track:
+    """Validate a ``track:`` mapping: known names, finite numbers, masses and springs > 0."""
+    if not isinstance(data, dict):
+        raise UserError(f'{source}: track: expected a mapping')
+    known = {f.name for f in fields(Track)}
+    values = {}
+    for name, value in data.items():
+        if name not in known:
+            raise UserError(f'{source}: track.{name}: unknown parameter '
+                            f"(known: {', '.join(sorted(known))})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or value != value or abs(value) == float('inf'):
+            raise UserError(f'{source}: track.{name}: must be a finite number, got {value!r}')
+        if value < 0 or (value == 0 and 'damping' not in name):
+            raise UserError(f'{source}: track.{name}: must be > 0, got {value:g}')
+        values[name] = float(value)
+    return Track(**values)
