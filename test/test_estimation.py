@@ -155,3 +155,12 @@ def test_nan_samples_are_skipped_and_counted(runs, tmp_path):
     assert summary['counters']['invalid_values'] == 50
     assert min(a['correlation'] for a in summary['accuracy'].values()) >= 0.9
     assert vehicle.name
+
+
+def test_a_wrong_track_is_reported_not_silently_processed(runs, tmp_path):
+    """A rigid-track bag processed as ballasted gives roughness no rail has: a warning."""
+    right = _process(runs, tmp_path / 'r', 'default')
+    wrong = _process(runs, tmp_path / 'w', 'default', params=replace(PARAMS, track='ballasted'))
+    assert right['warnings'] == []
+    assert min(acc['correlation'] for acc in wrong['accuracy'].values()) < 0.5
+    assert len(wrong['warnings']) == 2 and all('ballasted track' in w for w in wrong['warnings'])

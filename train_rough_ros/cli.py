@@ -96,6 +96,7 @@ def format_process_summary(summary, out_dir) -> str:
                          f"{m['depth_m'] * 1e3:.2f} mm over {m['length_m']:.2f} m{why}")
     else:
         lines.append(f"defects: {summary['defects_found']} found")
+    lines += [f'warning: {w}' for w in summary.get('warnings', [])]
     lines.append(f'outputs in {out_dir}: roughness.csv, defects.csv, sections.csv, '
                  'summary.json, roughness.png, sections.png, report.html')
     return '\n'.join(lines)

@@ -161,6 +161,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                          for rail in levels}
         summary['sections'] = {'section_m': section_m, 'bands_m': [float(b) for b in bands],
                                'sections_exceeding_iso3095': exceeding}
+        summary['warnings'] = plausibility_warnings(levels, bands, params.track)
         truth_dir = bag_dir / 'truth'
         if (truth_dir / 'contact_roughness.csv').is_file():
             truth = load_profile_csv(truth_dir / 'contact_roughness.csv')
@@ -251,6 +252,30 @@ def write_roughness_csv(path: Path, bins: Dict[str, Bins], bin_m: float) -> Dict
         stream.write('chainage_m,left_m,right_m\n')
         stream.write(text.replace('nan', ''))                # empty cell: rail not estimated
     return grid
+
+
+IMPLAUSIBLE_EXCESS_DB = 35.0
+
+
+def plausibility_warnings(levels: Dict, bands: np.ndarray, track: str) -> list:
+    """Warn when the typical section lies far above ISO 3095: a wrong model, not a rail.
+
+    ISO 3095's limit is a smooth rail; worn rail lies some 10 dB above it, corrugation some
+    20-25 dB in its band. A median section (its worst band) ``IMPLAUSIBLE_EXCESS_DB`` above
+    it is what a wrong vehicle file or track gives (measured: a rigid-track bag processed with
+    ``--track ballasted``, +43 dB; the +10 dB worn rail of ``flexible_track``, +11 dB, and with
+    the filter on rigid track instead of ballasted, +22 dB).
+    """
+    limit = iso3095_level_db(bands)
+    found = []
+    for rail in sorted(levels):
+        rows = levels[rail][np.any(np.isfinite(levels[rail]), axis=1)]   # sections with data
+        excess = np.nanmax(rows - limit, axis=1) if len(rows) else rows
+        if len(excess) and np.median(excess) > IMPLAUSIBLE_EXCESS_DB:
+            found.append(f'{rail} rail: the median section lies {np.median(excess):.0f} dB '
+                         'above ISO 3095, more than a rail plausibly does: check the vehicle '
+                         f'file and the track (the filter assumed {track} track; --track)')
+    return found
 
 
 def write_sections_csv(path: Path, starts: Dict, levels: Dict, bands: np.ndarray) -> None:

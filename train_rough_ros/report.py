@@ -63,8 +63,8 @@ def write_report(out_dir) -> Path:
                  f"x {summary.get('sensors', 0)} sensors"),
         ('processing', f"{summary.get('processing_s', 0):.1f} s "
                        f"({summary.get('realtime_factor', 0):.0f}x real time)"),
-        ('model / filter', f"{summary.get('model')} ({summary.get('model_states')} states), "
-                           f"{summary.get('filter')}"),
+        ('model / filter', f"{summary.get('model')} ({summary.get('model_states')} states, "
+                           f"{summary.get('track', 'rigid')} track), {summary.get('filter')}"),
         ('identifiable band', f'{band[0] * 100:.1f} cm to {band[1]:g} m'),
         ('odometry scale error', f"{summary.get('odometry_scale_error', 0) * 100:+.4f} %"),
         ('defects found', str(summary.get('defects_found', 0))),
@@ -73,6 +73,7 @@ def write_report(out_dir) -> Path:
     for rail, count in sections.get('sections_exceeding_iso3095', {}).items():
         facts.append((f'{rail} rail: sections above ISO 3095',
                       f"{count} of {sections.get('section_m', 0):g} m"))
+    facts += [('warning', w) for w in summary.get('warnings', [])]
     for rail, acc in summary.get('accuracy', {}).items():
         facts.append((f'{rail} rail vs truth', f"correlation {acc['correlation']:.3f}, levels "
                                                f"within {acc['max_abs_level_error_db']:.1f} dB"))
