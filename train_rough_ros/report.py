@@ -81,7 +81,9 @@ def write_report(out_dir) -> Path:
         d = summary['defect_accuracy']
         facts.append(('defects vs truth', f"{d['matched']}/{d['true_defects']} found, "
                                           f"{d['false_alarms']} false alarms"))
-    parts.append('<h2>Summary</h2>' + _table(['item', 'value'], facts, table_id='summary'))
+    parts.append('<h2>Summary</h2>' + _table(
+        ['item', 'value'], facts, table_id='summary',
+        row_class=lambda i: 'severe' if facts[i][0] == 'warning' else ''))
     parts.append('<h2>Roughness versus chainage</h2>' +
                  _image(out_dir / 'roughness.png', 'roughness versus chainage'))
     header, rows = _csv(out_dir / 'defects.csv')
