@@ -419,8 +419,9 @@ def defect_scores(detections: Sequence[Defect], truth: Sequence[dict], length_m:
     best achievable significance against their rail's own random roughness
     (``weld_separability``, one per true weld, from :func:`evaluate.weld_separability`) is
     below ``min_weld_separability``: an ideal detector set just above the background's
-    maximum over a km (4.3-4.7 on these rails) finds a weld of 6 nine times in ten, one of 4
-    about half the time. ``weld_recall_all`` counts every weld.
+    maximum over a km (4.3-4.7 on these rails; threshold 4.7) finds a weld of 6 nine times in
+    ten (its statistic ~ N(d', 1)), one of 4 a quarter of the time. ``weld_recall_all`` counts
+    every weld.
     """
     pairs, false_alarms, missed = match(detections, truth, tolerance_m)
     found = {id(t) for t, _ in pairs}
