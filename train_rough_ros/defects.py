@@ -429,7 +429,9 @@ def defect_scores(detections: Sequence[Defect], truth: Sequence[dict], length_m:
     def recall(items):
         return (sum(id(t) in found for t in items) / len(items)) if items else None
     all_welds = [t for t in truth if t['kind'] == 'weld']
-    separable = dict(zip(map(id, all_welds), weld_separability)) if weld_separability else {}
+    if weld_separability is not None and len(weld_separability) != len(all_welds):
+        raise ValueError(f'{len(weld_separability)} separabilities for {len(all_welds)} welds')
+    separable = dict(zip(map(id, all_welds), weld_separability or ()))
     welds = [t for t in all_welds if separable.get(id(t), np.inf) >= min_weld_separability]
     squats = [t for t in truth if t['kind'] == 'squat' and t['length_m'] > min_squat_length_m]
     weld_depth = [d.depth_m / t['depth_m'] - 1 for t, d in pairs if t['kind'] == 'weld']
