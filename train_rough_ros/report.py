@@ -96,6 +96,12 @@ def write_report(out_dir) -> Path:
                              'score'], shown, table_id='defects',
                             row_class=lambda i: 'severe' if float(rows[i][3]) >= severe_depth
                             else ''))
+        if any(r[2] == 'squat' for r in rows):
+            # The wheel flies over a squat: what the estimate holds is much shallower.
+            parts.append('<p>A squat\'s depth is what the band-limited estimate shows where the '
+                         'wheel flew over it, several times less than the true depth (measured '
+                         'on simulated squats: 0.1-0.3 mm for 0.5-1.4 mm); its presence and '
+                         'score are what count.</p>')
     else:
         parts.append('<p id="defects">No isolated defect detected.</p>')
     parts.append('<h2>Section spectra (EN 15610 style)</h2>' +
