@@ -115,6 +115,18 @@ def test_clean_stream_is_accurate(track):
     bins, defects = stream(live, bag)
     assert accuracy(bag, bins, live, 40.0) >= 0.9
     assert sum(live.health.late) == 0 and sum(live.health.duplicates) == 0
+    # Each completed 100 m section was checked against ISO 3095: plausible (about -5 dB).
+    assert all(len(m.excess_db) >= 1 and max(m.excess_db) < 10 for m in live.levels.values())
+    assert live.implausible_rails() == []
+
+
+def test_a_wrong_track_is_flagged_live(track):
+    """A rigid-track run given to a filter on ballasted track: implausible levels, flagged."""
+    bag, vehicle = track
+    live = LiveEstimator(vehicle, replace(PARAMS, track='ballasted'), 1000.0, 0.0025,
+                         max_speed_mps=20.0, hold_s=0.2)
+    stream(live, bag)
+    assert live.implausible_rails() == ['left', 'right']
 
 
 @pytest.mark.parametrize('name', list(FAULTS))

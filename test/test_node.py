@@ -104,6 +104,13 @@ def test_outputs_arrive_over_dds(dds_run):
     assert all(keys <= set(values) for _, values in defects)
     names = {s.name for array in got['diagnostics'] for s in array.status}
     assert 'roughness_node: filter' in names and 'roughness_node: odometry' in names
+    # The filter's status names the track and the live plausibility check (per 100 m; the
+    # 120 m bag may end before its first section is final: test_live checks the values).
+    from diagnostic_msgs.msg import DiagnosticStatus
+    final = [s for s in got['diagnostics'][-1].status if s.name == 'roughness_node: filter'][0]
+    values = {kv.key: kv.value for kv in final.values}
+    assert final.level == DiagnosticStatus.OK and values['track'] == 'rigid'
+    assert 'left rail: worst band above ISO 3095, recent sections (dB)' in values
     assert summary['defects_found'] >= 2
 
 

@@ -21,7 +21,9 @@ import numpy as np
 
 from .defects import Defect, DefectDetector, DetectorParams
 from .estimator import Bins, RoughnessEstimator
+from .evaluate import evaluation_bands
 from .params import EstimatorParams
+from .plausibility import LevelMonitor
 from .preprocess import group_samples
 from .vehicle import Vehicle
 
@@ -75,6 +77,13 @@ class LiveEstimator:
         self.detectors = {rail: DefectDetector(rail, self.params.bin_m, self.estimator.taps,
                                                self.detector_params)
                           for rail in self.estimator.rails}
+        bands = evaluation_bands(self.estimator.shortest_m)
+        self.levels = {rail: LevelMonitor(bands, self.params.bin_m)
+                       for rail in self.estimator.rails}
+
+    def implausible_rails(self) -> List[str]:
+        """Rails whose recent 100 m sections lie implausibly far above ISO 3095."""
+        return [rail for rail, monitor in sorted(self.levels.items()) if monitor.implausible]
 
     # ------------------------------------------------------------- callbacks
     def add_imu(self, sensor: int, stamp_ns: int, accel_z_mps2: float) -> None:
@@ -150,6 +159,7 @@ class LiveEstimator:
             for rail, b in bins.items():
                 self.health.bins_published += len(b.chainage_m)
                 out['defects'] += self.detectors[rail].push(b.chainage_m, b.roughness_m)
+                self.levels[rail].push(b.chainage_m, b.roughness_m)
             if flush:
                 for detector in self.detectors.values():
                     out['defects'] += detector.flush()

@@ -22,6 +22,7 @@ from .defects import (Defect, defect_scores, defect_zones, DetectorParams, detec
                       read_truth_defects, write_defects_csv)
 from .evaluate import compare, evaluation_bands, load_profile_csv, weld_separability
 from .params import EstimatorParams
+from .plausibility import plausibility_warnings
 from .preprocess import group_samples
 from .spectra import format_wavelength, iso3095_level_db, section_levels_db
 from .vehicle import Vehicle
@@ -252,30 +253,6 @@ def write_roughness_csv(path: Path, bins: Dict[str, Bins], bin_m: float) -> Dict
         stream.write('chainage_m,left_m,right_m\n')
         stream.write(text.replace('nan', ''))                # empty cell: rail not estimated
     return grid
-
-
-IMPLAUSIBLE_EXCESS_DB = 35.0
-
-
-def plausibility_warnings(levels: Dict, bands: np.ndarray, track: str) -> list:
-    """Warn when the typical section lies far above ISO 3095: a wrong model, not a rail.
-
-    ISO 3095's limit is a smooth rail; worn rail lies some 10 dB above it, corrugation some
-    20-25 dB in its band. A median section (its worst band) ``IMPLAUSIBLE_EXCESS_DB`` above
-    it is what a wrong vehicle file or track gives (measured: a rigid-track bag processed with
-    ``--track ballasted``, +43 dB; the +10 dB worn rail of ``flexible_track``, +11 dB, and with
-    the filter on rigid track instead of ballasted, +22 dB).
-    """
-    limit = iso3095_level_db(bands)
-    found = []
-    for rail in sorted(levels):
-        rows = levels[rail][np.any(np.isfinite(levels[rail]), axis=1)]   # sections with data
-        excess = np.nanmax(rows - limit, axis=1) if len(rows) else rows
-        if len(excess) and np.median(excess) > IMPLAUSIBLE_EXCESS_DB:
-            found.append(f'{rail} rail: the median section lies {np.median(excess):.0f} dB '
-                         'above ISO 3095, more than a rail plausibly does: check the vehicle '
-                         f'file and the track (the filter assumed {track} track; --track)')
-    return found
 
 
 def write_sections_csv(path: Path, starts: Dict, levels: Dict, bands: np.ndarray) -> None:

@@ -33,6 +33,7 @@ from ..dkf import warm_up
 from ..errors import UserError
 from ..live import EventLog, LiveEstimator
 from ..params import EstimatorParams, params_from_dict
+from ..plausibility import IMPLAUSIBLE_EXCESS_DB
 from ..paths import default_vehicle_path
 from ..vehicle import load_vehicle, Sensor
 
@@ -319,10 +320,17 @@ class RoughnessNode:
         latencies = np.array(h.latencies_s[-200:]) if h.latencies_s else np.zeros(1)
         stopped = bool(est.odometry.v_mps.size and est.odometry.v_mps[-1]
                        < self.live.params.min_speed_mps)
+        implausible = self.live.implausible_rails()
+        excess = {f'{rail} rail: worst band above ISO 3095, recent sections (dB)':
+                  ', '.join(f'{e:.0f}' for e in monitor.excess_db)
+                  for rail, monitor in sorted(self.live.levels.items())}
         statuses.append(status(
-            f'{NODE_NAME}: filter', DiagnosticStatus.OK,
-            'stopped: nothing binned' if stopped else 'running',
-            {'model': self.live.params.model, 'filter': self.live.params.filter,
+            f'{NODE_NAME}: filter',
+            DiagnosticStatus.WARN if implausible else DiagnosticStatus.OK,
+            ('roughness implausibly high: check the vehicle file and the track'
+             if implausible else 'stopped: nothing binned' if stopped else 'running'),
+            {'model': self.live.params.model, 'track': self.live.params.track,
+             'filter': self.live.params.filter, **excess,
              'odometry scale error': est.scale_error, 'filter resets (gaps)': est.counters.resets,
              'resets (time jumps)': h.resets_time_jump, 'bins published': h.bins_published,
              'defects': h.defects, 'latency p50 (s)': float(np.percentile(latencies, 50)),
@@ -345,6 +353,10 @@ class RoughnessNode:
             'odometry messages late, dropped': h.odometry_late,
         }
         states = {'no odometry': silent, 'train stopped, nothing binned': stopped}
+        for rail in self.live.levels:
+            states[f'{rail} rail: roughness more than {IMPLAUSIBLE_EXCESS_DB:.0f} dB above '
+                   'ISO 3095, implausible: check the vehicle file and the track (the filter '
+                   f'assumes {self.live.params.track} track)'] = rail in implausible
         for line in self._events.lines(counters, states, time.monotonic()):
             self.node.get_logger().warning(line)
 
