@@ -11,6 +11,10 @@ from .errors import UserError
 from .paths import default_vehicle_path
 
 
+TRACK_HELP = ("track under the wheels for the filter's model: rigid, ballasted "
+              "(config/tracks/) or a track YAML file; default: the parameters' (rigid)")
+
+
 def _cmd_model(args) -> int:
     from .summary import format_model_summary, model_summary
     from .vehicle import load_vehicle
@@ -39,7 +43,6 @@ def _cmd_simulate(args) -> int:
 
 def _load_params(path, track=None):
     """Load the parameter file (default config/estimator.yaml); ``track`` replaces its track."""
-    from dataclasses import replace
     from .params import EstimatorParams, load_params, params_from_dict
     from .paths import config_path
     if path:
@@ -48,7 +51,7 @@ def _load_params(path, track=None):
         default = config_path('estimator.yaml')
         params = load_params(default) if default.is_file() else EstimatorParams()
     if track is not None:
-        params = replace(params, track=params_from_dict({'track': track}, '--track').track)
+        params = params_from_dict({'track': track}, '--track', base=params)
     return params
 
 
@@ -202,9 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--vehicle', required=True, help='vehicle YAML file')
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
-    p.add_argument('--track', help='track under the wheels for the filter\'s model: rigid, '
-                   'ballasted (config/tracks/) or a track YAML file; default: the parameters\' '
-                   '(rigid)')
+    p.add_argument('--track', help=TRACK_HELP)
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_process)
 
@@ -212,9 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='rosbag2 directory')
     p.add_argument('--vehicle', required=True, help='vehicle YAML file')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
-    p.add_argument('--track', help='track under the wheels for the filter\'s model: rigid, '
-                   'ballasted (config/tracks/) or a track YAML file; default: the parameters\' '
-                   '(rigid)')
+    p.add_argument('--track', help=TRACK_HELP)
     p.add_argument('--out', default='tune_out', help='folder for lcurve.png and lcurve.json')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_tune)

@@ -11,6 +11,7 @@ import numpy as np
 from scipy import signal
 
 from .profile import apply_bandpass, bandpass_taps
+from .sim.track import Defect
 from .spectra import band_edges_m, third_octave_centres_m, third_octave_levels_db
 
 
@@ -115,8 +116,8 @@ def weld_separability(truth: Dict[str, np.ndarray], welds, shortest_m: float, lo
             profile = truth_on_grid(truth, x, rail)
             _, psd[rail] = signal.welch(profile, fs=1.0 / dx_m, window='hann', nperseg=n_seg,
                                         detrend='linear', average='median')
-        xi = (np.arange(n_seg) - n_seg // 2) * dx_m / weld['length_m']
-        shape = weld['depth_m'] * np.where(np.abs(xi) < 0.5, np.cos(np.pi * xi) ** 2, 0.0)
+        shape = Defect(0.0, rail, 'weld', weld['depth_m'], weld['length_m']).shape_m(
+            (np.arange(n_seg) - n_seg // 2) * dx_m)
         spectrum = np.abs(np.fft.rfft(shape)) ** 2
         out.append(float(np.sqrt(4.0 * dx_m / n_seg * np.sum(spectrum[band] / psd[rail][band]))))
     return out

@@ -17,22 +17,24 @@ IMPLAUSIBLE_EXCESS_DB = 35.0
 
 
 def worst_band_excess_db(levels: np.ndarray, bands: np.ndarray) -> np.ndarray:
-    """Per section with data: the largest level above the ISO 3095 limit over the bands (dB)."""
-    rows = np.atleast_2d(levels)
-    rows = rows[np.any(np.isfinite(rows), axis=1)]
-    if not len(rows):
-        return np.zeros(0)
-    return np.nanmax(rows - iso3095_level_db(bands), axis=1)
+    """Per section: the largest level above the ISO 3095 limit over the bands (dB; NaN: none)."""
+    rows = np.atleast_2d(levels) - iso3095_level_db(bands)
+    out = np.full(len(rows), np.nan)
+    known = np.any(np.isfinite(rows), axis=1)
+    out[known] = np.nanmax(rows[known], axis=1)
+    return out
 
 
 def implausible(excess_db: np.ndarray) -> bool:
     """Whether the median section lies more than ``IMPLAUSIBLE_EXCESS_DB`` above the limit."""
-    return bool(len(excess_db) and np.median(excess_db) > IMPLAUSIBLE_EXCESS_DB)
+    known = np.asarray(excess_db, dtype=float)
+    known = known[np.isfinite(known)]
+    return bool(len(known) and np.median(known) > IMPLAUSIBLE_EXCESS_DB)
 
 
 def warning_text(rail: str, excess_db: np.ndarray, track: str) -> str:
     """Return the one-line warning for an implausible rail."""
-    return (f'{rail} rail: the median section lies {np.median(excess_db):.0f} dB above '
+    return (f'{rail} rail: the median section lies {np.nanmedian(excess_db):.0f} dB above '
             'ISO 3095, more than a rail plausibly does: check the vehicle file and the track '
             f'(the filter assumed {track} track; --track)')
 
@@ -78,7 +80,8 @@ class LevelMonitor:
             if inside.any():
                 _, levels = section_levels_db(x[inside], r[inside], self.section_m, self.bands)
                 excess = worst_band_excess_db(levels, self.bands)
-                self.excess_db = (self.excess_db + [float(e) for e in excess])[-self.keep:]
+                self.excess_db = (self.excess_db
+                                  + [float(e) for e in excess if np.isfinite(e)])[-self.keep:]
             self._x, self._r = [x[x >= end]], [r[x >= end]]
             self._start_m = end
 

@@ -22,9 +22,9 @@ from .defects import (Defect, defect_scores, defect_zones, DetectorParams, detec
                       read_truth_defects, write_defects_csv)
 from .evaluate import compare, evaluation_bands, load_profile_csv, weld_separability
 from .params import EstimatorParams
-from .plausibility import plausibility_warnings
+from .plausibility import plausibility_warnings, worst_band_excess_db
 from .preprocess import group_samples
-from .spectra import format_wavelength, iso3095_level_db, section_levels_db
+from .spectra import format_wavelength, section_levels_db
 from .vehicle import Vehicle
 
 CHUNK_SAMPLES = 5000           # offline; the node pushes whatever arrived
@@ -158,7 +158,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                 grid['chainage_m'], grid[f'{rail}_m'], section_m, bands, bridge)
         write_sections_csv(tmp / 'sections.csv', starts, levels, bands)
         with np.errstate(invalid='ignore'):
-            exceeding = {rail: int(np.sum(np.any(levels[rail] > iso3095_level_db(bands), axis=1)))
+            exceeding = {rail: int(np.sum(worst_band_excess_db(levels[rail], bands) > 0))
                          for rail in levels}
         summary['sections'] = {'section_m': section_m, 'bands_m': [float(b) for b in bands],
                                'sections_exceeding_iso3095': exceeding}
@@ -257,13 +257,12 @@ def write_roughness_csv(path: Path, bins: Dict[str, Bins], bin_m: float) -> Dict
 
 def write_sections_csv(path: Path, starts: Dict, levels: Dict, bands: np.ndarray) -> None:
     """Section levels: ``section_start_m,rail,L_<band>...,max_excess_db`` (dB re 1 um)."""
-    limit = iso3095_level_db(bands)
     names = [f"L_{format_wavelength(b).replace(' ', '')}_db" for b in bands]
     with open(path, 'w', encoding='utf-8') as stream:
         stream.write(','.join(['section_start_m', 'rail'] + names + ['max_excess_db']) + '\n')
         for rail in sorted(levels):
-            for x0, row in zip(starts[rail], levels[rail]):
+            excesses = worst_band_excess_db(levels[rail], bands)
+            for x0, row, excess in zip(starts[rail], levels[rail], excesses):
                 cells = ['' if not np.isfinite(v) else f'{v:.2f}' for v in row]
-                excess = np.nanmax(row - limit) if np.any(np.isfinite(row)) else np.nan
                 tail = '' if not np.isfinite(excess) else f'{excess:.2f}'
                 stream.write(','.join([f'{x0:.1f}', rail] + cells + [tail]) + '\n')

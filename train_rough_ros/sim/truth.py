@@ -55,9 +55,8 @@ def build_truth_system(vehicle: Vehicle, track: Optional[FlexibleTrack] = None) 
     G = mdl.contact_geometry(vehicle)
     n_v = len(m)
     if track is not None:
-        K, C, G, m_all = mdl.with_track(K, C, G, m, track)
-        f_g = np.concatenate([f_g, -GRAVITY_MPS2 * m_all[n_v:]])
-        m = m_all
+        K, C, G, m = mdl.with_track(K, C, G, m, track)
+        f_g = np.concatenate([f_g, -GRAVITY_MPS2 * m[n_v:]])
     boxes = np.array([mdl.axle_box_dof(j, s) for j in range(1, 5) for s in ('left', 'right')])
     return TruthSystem(m_kg=m, K=K, C=C, f_gravity_n=f_g, G=G,
                        hertz_constant=vehicle.contact.hertz_constant_n_per_m1p5,
