@@ -14,15 +14,15 @@ import time
 
 import numpy as np
 
-from train_rough_ros.estimator import filter_model, RoughnessEstimator
-from train_rough_ros.params import load_params
+from train_rough_ros.estimation.estimator import filter_model, RoughnessEstimator
+from train_rough_ros.estimation.params import load_params
 from train_rough_ros.paths import config_path
-from train_rough_ros.preprocess import BiasRemover
-from train_rough_ros.process import load_inputs, process_bag
+from train_rough_ros.estimation.preprocess import BiasRemover
+from train_rough_ros.app.process import load_inputs, process_bag
 from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario
 from train_rough_ros.sim.simulate import simulate
-from train_rough_ros.vehicle import load_vehicle
+from train_rough_ros.model.vehicle import load_vehicle
 
 
 def _filter_us_per_sample(bag, vehicle, params, repeat):

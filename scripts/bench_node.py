@@ -76,7 +76,7 @@ def main():
         end = time.monotonic() + 15
         while not diag and time.monotonic() < end:
             rclpy.spin_once(probe, timeout_sec=0.1)
-        replay = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.cli', 'replay',
+        replay = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.app.cli', 'replay',
                                    f'{tmp}/bag', '--no-clock'], env=env)
         cpu0, wall0 = _cpu_seconds(node.pid), time.monotonic()
         while replay.poll() is None:

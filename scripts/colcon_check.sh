@@ -32,7 +32,7 @@ assert train_rough_ros.__file__.startswith(ws + '/install/'), train_rough_ros.__
 assert str(default_vehicle_path()).startswith(ws + '/install/'), default_vehicle_path()
 print('colcon check: imports from', train_rough_ros.__file__)
 print('colcon check: default vehicle', default_vehicle_path())
-from train_rough_ros.track_file import track_path
+from train_rough_ros.model.track_file import track_path
 assert str(track_path('ballasted')).startswith(ws + '/install/') and track_path('ballasted').is_file()
 print('colcon check: track file', track_path('ballasted'))
 PY

@@ -8,10 +8,10 @@ import argparse
 import matplotlib
 import numpy as np
 
-from train_rough_ros import model as mdl
-from train_rough_ros.discretize import discrete_model, frequency_response
+from train_rough_ros.model import linear as mdl
+from train_rough_ros.model.discretize import discrete_model, frequency_response
 from train_rough_ros.paths import default_vehicle_path
-from train_rough_ros.vehicle import load_vehicle
+from train_rough_ros.model.vehicle import load_vehicle
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - after the backend is chosen

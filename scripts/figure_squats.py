@@ -17,16 +17,16 @@ import tempfile
 import matplotlib
 import numpy as np
 
-from train_rough_ros.defects import read_truth_defects
-from train_rough_ros.evaluate import load_profile_csv
-from train_rough_ros.params import load_params
+from train_rough_ros.analysis.defects import read_truth_defects
+from train_rough_ros.evaluation.accuracy import load_profile_csv
+from train_rough_ros.estimation.params import load_params
 from train_rough_ros.paths import config_path
-from train_rough_ros.process import process_bag
-from train_rough_ros.profile import apply_bandpass, bandpass_taps
+from train_rough_ros.app.process import process_bag
+from train_rough_ros.estimation.binning import apply_bandpass, bandpass_taps
 from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario
 from train_rough_ros.sim.simulate import simulate
-from train_rough_ros.vehicle import load_vehicle
+from train_rough_ros.model.vehicle import load_vehicle
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - after the backend is chosen

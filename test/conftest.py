@@ -4,11 +4,11 @@ from pathlib import Path
 
 import pytest
 
-from train_rough_ros import model as mdl
+from train_rough_ros.model import linear as mdl
 from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario
 from train_rough_ros.sim.simulate import simulate
-from train_rough_ros.vehicle import load_vehicle
+from train_rough_ros.model.vehicle import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLES = ROOT / 'config' / 'vehicles'

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import yaml
 
-from train_rough_ros import cdr
-from train_rough_ros.bag import read_bag
+from train_rough_ros.io import cdr
+from train_rough_ros.io.bag import read_bag
 from train_rough_ros.errors import UserError
 
 from conftest import ROOT

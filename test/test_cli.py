@@ -9,7 +9,7 @@ from conftest import VEHICLES
 
 
 def run(*args):
-    return subprocess.run([sys.executable, '-m', 'train_rough_ros.cli', *args],
+    return subprocess.run([sys.executable, '-m', 'train_rough_ros.app.cli', *args],
                           capture_output=True, text=True, timeout=120)
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from train_rough_ros import cdr
+from train_rough_ros.io import cdr
 
 serialization = pytest.importorskip('rclpy.serialization')
 conversions = pytest.importorskip('train_rough_ros.ros.conversions')

@@ -6,14 +6,14 @@ import json
 import numpy as np
 import pytest
 
-from train_rough_ros.defects import DefectDetector, detect, read_truth_defects
-from train_rough_ros.evaluate import (evaluation_bands, load_profile_csv, truth_on_grid,
-                                      weld_separability)
-from train_rough_ros.params import load_params
-from train_rough_ros.process import process_bag
-from train_rough_ros.profile import apply_bandpass, bandpass_taps
-from train_rough_ros.report import write_report
-from train_rough_ros.spectra import band_edges_m, section_levels_db
+from train_rough_ros.analysis.defects import DefectDetector, detect, read_truth_defects
+from train_rough_ros.evaluation.accuracy import (evaluation_bands, load_profile_csv,
+                                                 truth_on_grid, weld_separability)
+from train_rough_ros.estimation.params import load_params
+from train_rough_ros.app.process import process_bag
+from train_rough_ros.estimation.binning import apply_bandpass, bandpass_taps
+from train_rough_ros.app.report import write_report
+from train_rough_ros.analysis.spectra import band_edges_m, section_levels_db
 
 from conftest import params_for, ROOT
 
@@ -179,7 +179,7 @@ def test_estimated_section_levels_match_truth(processed):
     shortest, longest = summary['identifiable_band_m']
     taps = bandpass_taps(0.01, longest, shortest)
     x = grid['chainage_m']
-    from train_rough_ros.defects import defect_zones, Defect
+    from train_rough_ros.analysis.defects import defect_zones, Defect
     rows = (out / 'defects.csv').read_text().strip().splitlines()[1:]
     defects = [Defect(float(r.split(',')[0]), r.split(',')[1], r.split(',')[2],
                       float(r.split(',')[3]), float(r.split(',')[4]), float(r.split(',')[5]))

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from train_rough_ros import model as mdl
-from train_rough_ros.discretize import discrete_model, frequency_response, tustin
+from train_rough_ros.model import linear as mdl
+from train_rough_ros.model.discretize import discrete_model, frequency_response, tustin
 
 FS_HZ = 1000.0
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from train_rough_ros.dkf import Covariances, DualKalmanFilter, SteadyStateDKF
-from train_rough_ros.model import StateSpace
+from train_rough_ros.estimation.dkf import Covariances, DualKalmanFilter, SteadyStateDKF
+from train_rough_ros.model.linear import StateSpace
 
 
 def _two_mass_system(fs_hz=1000.0):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from train_rough_ros.params import load_params
-from train_rough_ros.process import process_bag
+from train_rough_ros.estimation.params import load_params
+from train_rough_ros.app.process import process_bag
 from train_rough_ros.sim.scenario import load_scenario
 
 from conftest import params_for, ROOT
@@ -89,7 +89,7 @@ def test_time_varying_filter_gives_the_steady_state_result(runs, tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, '-m', 'train_rough_ros.cli', *args],
+    return subprocess.run([sys.executable, '-m', 'train_rough_ros.app.cli', *args],
                           capture_output=True, text=True, timeout=600)
 
 
@@ -127,8 +127,8 @@ def test_process_cli_outputs_and_bad_input(runs, tmp_path):
 
 
 def test_nan_samples_are_skipped_and_counted(runs, tmp_path):
-    from train_rough_ros import cdr
-    from train_rough_ros.bag import read_bag, TopicData, write_bag
+    from train_rough_ros.io import cdr
+    from train_rough_ros.io.bag import read_bag, TopicData, write_bag
     bag, vehicle = runs('default')
     contents = read_bag(bag)
     topics = []

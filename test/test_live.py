@@ -8,11 +8,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from train_rough_ros.bag import imu_topic, read_bag
-from train_rough_ros.evaluate import load_profile_csv, truth_on_grid
-from train_rough_ros.live import LiveEstimator
-from train_rough_ros.params import load_params
-from train_rough_ros.profile import apply_bandpass
+from train_rough_ros.io.bag import imu_topic, read_bag
+from train_rough_ros.evaluation.accuracy import load_profile_csv, truth_on_grid
+from train_rough_ros.pipeline.live import LiveEstimator
+from train_rough_ros.estimation.params import load_params
+from train_rough_ros.estimation.binning import apply_bandpass
 from train_rough_ros.sim.scenario import load_scenario
 
 from conftest import ROOT
@@ -162,7 +162,7 @@ def test_stopped_train_publishes_nothing_new(runs):
 
 
 def test_event_log_is_rate_limited_and_reports_changes_of_state():
-    from train_rough_ros.live import EventLog
+    from train_rough_ros.pipeline.live import EventLog
     log = EventLog(period_s=10.0)
     assert log.lines({'late samples': 0}, {'no odometry': False}, 0.0) == []
     assert log.lines({'late samples': 3}, {'no odometry': False}, 1.0) == \

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from train_rough_ros import model as mdl
-from train_rough_ros.discretize import frequency_response
-from train_rough_ros.vehicle import GRAVITY_MPS2
+from train_rough_ros.model import linear as mdl
+from train_rough_ros.model.discretize import frequency_response
+from train_rough_ros.model.vehicle import GRAVITY_MPS2
 
 
 def test_matrices_symmetric_and_definite(full):

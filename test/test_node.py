@@ -39,9 +39,9 @@ def _dds_run(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from train_rough_ros.params import load_params
-    from train_rough_ros.process import process_bag
-    from train_rough_ros.vehicle import load_vehicle
+    from train_rough_ros.estimation.params import load_params
+    from train_rough_ros.app.process import process_bag
+    from train_rough_ros.model.vehicle import load_vehicle
     domain = 40 + os.getpid() % 150
     # 120 m of track is too short to calibrate the odometry scale (the offline run would
     # re-bin everything with the final estimate, the live one cannot): both go without.
@@ -66,7 +66,7 @@ def _dds_run(tmp_path):
         while time.monotonic() < deadline and not got['diagnostics']:
             rclpy.spin_once(probe, timeout_sec=0.1)        # the node is up and publishing
         assert got['diagnostics'], node.stderr.read() if node.poll() is not None else ''
-        replay = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.cli', 'replay',
+        replay = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.app.cli', 'replay',
                                    str(BAG)], env=_env(domain), stderr=subprocess.PIPE,
                                   text=True)
         deadline = time.monotonic() + 40

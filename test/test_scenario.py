@@ -54,7 +54,7 @@ def test_simulate_cli_errors_are_one_line(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text(yaml.safe_dump(data))
     for args in (['--scenario', 'nonexistent'], ['--scenario', str(bad)]):
-        out = subprocess.run([sys.executable, '-m', 'train_rough_ros.cli', 'simulate', *args,
+        out = subprocess.run([sys.executable, '-m', 'train_rough_ros.app.cli', 'simulate', *args,
                               '--out', str(tmp_path / 'bag')], capture_output=True, text=True)
         assert out.returncode == 2
         assert len(out.stderr.strip().splitlines()) == 1 and 'Traceback' not in out.stderr
@@ -67,14 +67,15 @@ def test_simulate_cli_writes_a_bag_and_reports_contact_loss(tmp_path):
                                          'depth_m': 2e-3, 'length_m': 0.06, 'peak': True}])
     path = tmp_path / 'step.yaml'
     path.write_text(yaml.safe_dump(data))
-    out = subprocess.run([sys.executable, '-m', 'train_rough_ros.cli', 'simulate', '--scenario',
+    out = subprocess.run([sys.executable, '-m', 'train_rough_ros.app.cli', 'simulate',
+                          '--scenario',
                           str(path), '--out', str(tmp_path / 'bag')], capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert 'loss of contact' in out.stderr
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file()
     assert (tmp_path / 'bag' / 'truth' / 'contact_roughness.csv').is_file()
-    again = subprocess.run([sys.executable, '-m', 'train_rough_ros.cli', 'simulate',
+    again = subprocess.run([sys.executable, '-m', 'train_rough_ros.app.cli', 'simulate',
                             '--scenario', str(path), '--out', str(tmp_path / 'bag')],
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and 'already there' in again.stderr

@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 from train_rough_ros.errors import UserError
-from train_rough_ros.vehicle import load_vehicle, vehicle_from_dict
-from train_rough_ros.yamlio import load_yaml
+from train_rough_ros.model.vehicle import load_vehicle, vehicle_from_dict
+from train_rough_ros.io.yamlio import load_yaml
 
 from conftest import VEHICLES
 

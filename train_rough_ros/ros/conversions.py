@@ -2,7 +2,7 @@
 
 The node takes its inputs as serialised bytes (``raw=True``) and reads the few fields it needs
 straight from them (well under 1 us a message, against ~18 us for rclpy's deserialisation of
-an Imu); its output bins go out as bytes too (:func:`train_rough_ros.cdr.encode_point_stamped`).
+an Imu); its output bins go out as bytes too (:func:`train_rough_ros.io.cdr.encode_point_stamped`).
 """
 import struct
 from typing import Dict, NamedTuple, Sequence, Tuple
@@ -11,7 +11,7 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from ..cdr import CDR_HEADER, imu_dtype, odometry_dtype, _read_string
+from ..io.cdr import CDR_HEADER, imu_dtype, odometry_dtype, _read_string
 
 _STAMP = struct.Struct('<iI')
 _DOUBLE = struct.Struct('<d')

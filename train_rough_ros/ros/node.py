@@ -2,7 +2,7 @@
 
 Subscribes (sensor-data QoS, raw CDR) to one ``sensor_msgs/Imu`` topic per axle-box sensor and
 to ``nav_msgs/Odometry``; a timer takes the samples waiting in the Imu subscriptions, hands
-them to the shared streaming estimator (:class:`train_rough_ros.live.LiveEstimator`) and
+them to the shared streaming estimator (:class:`train_rough_ros.pipeline.live.LiveEstimator`) and
 publishes
 
 * ``~/roughness/left``, ``~/roughness/right`` (``geometry_msgs/PointStamped``, reliable): one
@@ -28,14 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..defects import DetectorParams
-from ..dkf import warm_up
+from ..analysis.defects import DetectorParams
+from ..estimation.dkf import warm_up
 from ..errors import UserError
-from ..live import EventLog, LiveEstimator
-from ..params import EstimatorParams, params_from_dict
-from ..plausibility import IMPLAUSIBLE_EXCESS_DB
+from ..pipeline.live import EventLog, LiveEstimator
+from ..estimation.params import EstimatorParams, params_from_dict
+from ..analysis.plausibility import IMPLAUSIBLE_EXCESS_DB
 from ..paths import default_vehicle_path
-from ..vehicle import load_vehicle, Sensor
+from ..model.vehicle import load_vehicle, Sensor
 
 NODE_NAME = 'roughness_node'
 _ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
@@ -268,7 +268,7 @@ class RoughnessNode:
     # ------------------------------------------------------------- timers
     def _process(self) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
-        from ..cdr import encode_point_stamped
+        from ..io.cdr import encode_point_stamped
         from .conversions import defect_array
         self._take_imu()
         out = self.live.process()

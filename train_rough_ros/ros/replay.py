@@ -14,7 +14,7 @@ import threading
 import time
 from typing import Dict, Iterator, List, NamedTuple, Optional, Sequence
 
-from ..bag import _mcap_files, TopicData, write_bag
+from ..io.bag import _mcap_files, TopicData, write_bag
 from ..errors import UserError
 from .transport import use_packaged_profile
 

@@ -5,9 +5,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .. import cdr
-from ..bag import IMU_TYPE, ODOM_TYPE, TopicData, imu_topic, write_bag
-from ..yamlio import dump_yaml
+from ..io import cdr
+from ..io.bag import IMU_TYPE, ODOM_TYPE, TopicData, imu_topic, write_bag
+from ..io.yamlio import dump_yaml
 from .simulate import SimulationResult
 
 

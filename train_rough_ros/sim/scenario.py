@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import UserError
 from ..paths import config_path
-from ..yamlio import load_yaml
+from ..io.yamlio import load_yaml
 from .track import Defect, RAILS
 from .truth import FlexibleTrack
 

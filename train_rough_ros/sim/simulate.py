@@ -11,7 +11,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 from scipy import signal
 
-from ..vehicle import GRAVITY_MPS2, Vehicle, load_vehicle
+from ..model.vehicle import GRAVITY_MPS2, Vehicle, load_vehicle
 from .scenario import Scenario
 from .track import RailProfiles, make_rails
 from .truth import TruthIntegrator, build_truth_system

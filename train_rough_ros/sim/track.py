@@ -14,7 +14,7 @@ from typing import List, Sequence
 
 import numpy as np
 
-from ..spectra import R0_M, iso3095_level_db
+from ..analysis.spectra import R0_M, iso3095_level_db
 
 _BAND_WIDTH = 2 ** (1 / 6) - 2 ** (-1 / 6)      # 1/3-octave bandwidth / centre wavenumber
 RAILS = ('left', 'right')

@@ -6,7 +6,7 @@ contact, no tension), with ``delta = r_contact(x) + z_rail - G u``; gravity acts
 and the run starts from the nonlinear static equilibrium. Optionally each wheel runs on a
 flexible track (rail mass on a pad, sleeper on ballast, after Zhai's vertical model), which
 damps the wheelset-on-contact mode. The linear suspension matrices come from
-:mod:`train_rough_ros.model` (the same vehicle), never from the filter.
+:mod:`train_rough_ros.model.linear` (the same vehicle), never from the filter.
 
 Integration: classical Runge-Kutta 4 at ``internal_rate_hz`` (default 20 kHz). Its stability
 limit is ``w h < 2.8``; the stiffest mode here (axle box on its bearing, ~550 Hz) has
@@ -17,9 +17,9 @@ from typing import Optional
 
 import numpy as np
 
-from .. import model as mdl
+from ..model import linear as mdl
 from ..jit import njit
-from ..vehicle import GRAVITY_MPS2, Vehicle
+from ..model.vehicle import GRAVITY_MPS2, Vehicle
 
 
 # The flexible track (rail mass on a pad, sleeper on ballast under each wheel) is described

@@ -32,8 +32,8 @@ from typing import Optional, Tuple
 import numpy as np
 import scipy.linalg as sla
 
-from .model import StateSpace
-from .jit import njit
+from ..model.linear import StateSpace
+from ..jit import njit
 
 
 @njit(cache=True)

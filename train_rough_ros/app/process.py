@@ -14,18 +14,18 @@ from typing import Callable, Dict, Optional
 
 import numpy as np
 
-from .bag import imu_topic, read_bag
-from .dkf import warm_up
-from .errors import UserError
-from .estimator import Bins, RoughnessEstimator
-from .defects import (Defect, defect_scores, defect_zones, DetectorParams, detect,
-                      read_truth_defects, write_defects_csv)
-from .evaluate import compare, evaluation_bands, load_profile_csv, weld_separability
-from .params import EstimatorParams
-from .plausibility import plausibility_warnings, worst_band_excess_db
-from .preprocess import group_samples
-from .spectra import format_wavelength, section_levels_db
-from .vehicle import Vehicle
+from ..io.bag import imu_topic, read_bag
+from ..estimation.dkf import warm_up
+from ..errors import UserError
+from ..estimation.estimator import Bins, RoughnessEstimator
+from ..analysis.defects import (Defect, defect_scores, defect_zones, DetectorParams, detect,
+                                read_truth_defects, write_defects_csv)
+from ..evaluation.accuracy import compare, evaluation_bands, load_profile_csv, weld_separability
+from ..estimation.params import EstimatorParams
+from ..analysis.plausibility import plausibility_warnings, worst_band_excess_db
+from ..estimation.preprocess import group_samples
+from ..analysis.spectra import format_wavelength, section_levels_db
+from ..model.vehicle import Vehicle
 
 CHUNK_SAMPLES = 5000           # offline; the node pushes whatever arrived
 
@@ -206,7 +206,8 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
 def _rounded_rate_hz(fs_hz: float) -> float:
     """Round the sampling rate to 9 digits: 1 kHz in ns stamps gives 999.9999999999998 or 1000.
 
-    One value for one rate keeps :func:`~train_rough_ros.estimator.filter_model`'s cache useful.
+    One value for one rate keeps the cache of
+    :func:`~train_rough_ros.estimation.estimator.filter_model` useful.
     """
     return float(f'{fs_hz:.9g}') if fs_hz > 0 else fs_hz
 

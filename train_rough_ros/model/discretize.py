@@ -30,7 +30,7 @@ from typing import Optional, Sequence
 import numpy as np
 import scipy.linalg as sla
 
-from .model import SecondOrderModel, StateSpace, state_space
+from .linear import SecondOrderModel, StateSpace, state_space
 
 METHODS = ('tustin', 'tustin_prewarped')
 

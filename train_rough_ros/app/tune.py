@@ -16,11 +16,11 @@ from typing import Callable, Dict, Optional
 import numpy as np
 from scipy import signal
 
-from .estimator import RoughnessEstimator
-from .params import EstimatorParams
-from .preprocess import BiasRemover
+from ..estimation.estimator import RoughnessEstimator
+from ..estimation.params import EstimatorParams
+from ..estimation.preprocess import BiasRemover
 from .process import load_inputs
-from .vehicle import Vehicle
+from ..model.vehicle import Vehicle
 
 
 def l_curve(bag_dir, vehicle: Vehicle, params: EstimatorParams, q_p_values=None,

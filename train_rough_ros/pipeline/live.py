@@ -3,7 +3,7 @@
 :class:`LiveEstimator` is what the node talks to. Its intake only appends
 ``(stamp, value, arrival)`` to per-sensor buffers; :meth:`LiveEstimator.process` (the node's
 timer) groups the buffered samples into instants, drops late and duplicated ones, handles time
-jumps, and feeds complete batches to the shared :class:`~train_rough_ros.estimator.
+jumps, and feeds complete batches to the shared :class:`~train_rough_ros.estimation.estimator.
 RoughnessEstimator` and the defect detectors. Offline processing uses the same estimator, so
 live and offline give the same numbers (after the start-up transient).
 
@@ -19,13 +19,13 @@ from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from .defects import Defect, DefectDetector, DetectorParams
-from .estimator import Bins, RoughnessEstimator
-from .evaluate import evaluation_bands
-from .params import EstimatorParams
-from .plausibility import LevelMonitor
-from .preprocess import group_samples
-from .vehicle import Vehicle
+from ..analysis.defects import Defect, DefectDetector, DetectorParams
+from ..estimation.estimator import Bins, RoughnessEstimator
+from ..evaluation.accuracy import evaluation_bands
+from ..estimation.params import EstimatorParams
+from ..analysis.plausibility import LevelMonitor
+from ..estimation.preprocess import group_samples
+from ..model.vehicle import Vehicle
 
 
 @dataclass

@@ -14,15 +14,15 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 from scipy import signal
 
-from . import model as mdl
+from ..model import linear as mdl
 from .chainage import OdometryBuffer, ScaleCalibrator
-from .discretize import discrete_model
+from ..model.discretize import discrete_model
 from .dkf import Covariances, DualKalmanFilter, SteadyStateDKF
 from .params import EstimatorParams
 from .preprocess import BiasRemover
-from .profile import apply_bandpass, bandpass_taps, RailFuser, rails_of_wheels, WheelGrid
-from .track_file import load_track
-from .vehicle import Vehicle
+from .binning import apply_bandpass, bandpass_taps, RailFuser, rails_of_wheels, WheelGrid
+from ..model.track_file import load_track
+from ..model.vehicle import Vehicle
 
 
 @dataclass
@@ -66,7 +66,7 @@ def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str
                  inputs: Tuple[int, ...], track: Optional[mdl.Track] = None):
     """Return the linear model (``full`` or ``reduced``) and its discrete state space.
 
-    On ``track`` (a :class:`~train_rough_ros.model.Track`) if given, else on rigid track.
+    On ``track`` (a :class:`~train_rough_ros.model.linear.Track`) if given, else on rigid track.
     Memoised: the prewarped discretisation searches the bearing stiffness (~0.1 s; with a
     track also the rail mass, ~0.5 s), and ``tune`` and the tests ask for the same model again
     and again.

@@ -12,7 +12,7 @@ import numpy as np
 import yaml
 
 from . import cdr
-from .errors import UserError
+from ..errors import UserError
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
 ODOM_TYPE = 'nav_msgs/msg/Odometry'

@@ -4,7 +4,7 @@ import re
 
 import yaml
 
-from .errors import UserError
+from ..errors import UserError
 
 
 class _Loader(yaml.SafeLoader):

@@ -7,8 +7,8 @@ import argparse
 import json
 import sys
 
-from .errors import UserError
-from .paths import default_vehicle_path
+from ..errors import UserError
+from ..paths import default_vehicle_path
 
 
 TRACK_HELP = ("track under the wheels for the filter's model: rigid, ballasted "
@@ -16,9 +16,9 @@ TRACK_HELP = ("track under the wheels for the filter's model: rigid, ballasted "
 
 
 def _cmd_model(args) -> int:
-    from .summary import format_model_summary, model_summary
-    from .vehicle import load_vehicle
-    from .track_file import load_track
+    from ..model.summary import format_model_summary, model_summary
+    from ..model.vehicle import load_vehicle
+    from ..model.track_file import load_track
     summary = model_summary(load_vehicle(args.vehicle), load_track(args.track))
     print(json.dumps(summary, indent=2) if args.json else format_model_summary(summary))
     return 0
@@ -26,9 +26,9 @@ def _cmd_model(args) -> int:
 
 def _cmd_simulate(args) -> int:
     from .progress import Progress
-    from .sim.output import write_simulation
-    from .sim.scenario import load_scenario
-    from .sim.simulate import simulate
+    from ..sim.output import write_simulation
+    from ..sim.scenario import load_scenario
+    from ..sim.simulate import simulate
     scenario = load_scenario(args.scenario)
     print(f'simulating {scenario.name!r}: {scenario.description}', file=sys.stderr)
     result = simulate(scenario, progress=Progress('simulate', enabled=not args.quiet))
@@ -43,8 +43,8 @@ def _cmd_simulate(args) -> int:
 
 def _load_params(path, track=None):
     """Load the parameter file (default config/estimator.yaml); ``track`` replaces its track."""
-    from .params import EstimatorParams, load_params, params_from_dict
-    from .paths import config_path
+    from ..estimation.params import EstimatorParams, load_params, params_from_dict
+    from ..paths import config_path
     if path:
         params = load_params(path)
     else:
@@ -58,7 +58,7 @@ def _load_params(path, track=None):
 def _cmd_process(args) -> int:
     from .process import process_bag
     from .progress import Progress
-    from .vehicle import load_vehicle
+    from ..model.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     params = _load_params(args.params, args.track)
     summary = process_bag(args.bag, vehicle, args.out, params,
@@ -110,7 +110,7 @@ def _cmd_tune(args) -> int:
     from pathlib import Path
     from .progress import Progress
     from .tune import l_curve, l_curve_figure
-    from .vehicle import load_vehicle
+    from ..model.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     params = _load_params(args.params, args.track)
     result = l_curve(args.bag, vehicle, params,
@@ -133,7 +133,7 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_replay(args) -> int:
-    from .ros.replay import replay
+    from ..ros.replay import replay
     stats = replay(args.bag, rate=args.rate, loop=args.loop, clock=not args.no_clock,
                    topics=args.topics, discovery_s=args.discovery_s)
     print(f'replayed {stats.sent} messages from {args.bag}; at most '
@@ -142,7 +142,7 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_record(args) -> int:
-    from .ros.replay import record
+    from ..ros.replay import record
     record(args.out, args.topics, duration_s=args.duration)
     return 0
 
@@ -158,8 +158,8 @@ def _report_contact(result) -> None:
 
 def _cmd_demo(args) -> int:
     from pathlib import Path
-    from .summary import format_model_summary, model_summary
-    from .vehicle import load_vehicle
+    from ..model.summary import format_model_summary, model_summary
+    from ..model.vehicle import load_vehicle
     vehicle_path = default_vehicle_path()
     print(f'train-rough demo: default vehicle {vehicle_path}')
     print(format_model_summary(model_summary(load_vehicle(vehicle_path))))

@@ -5,10 +5,10 @@ from typing import Dict, Optional
 import matplotlib
 import numpy as np
 
-from .defects import Defect, defect_zones
-from .evaluate import evaluation_bands, load_profile_csv, truth_on_grid
-from .profile import apply_bandpass, bandpass_taps
-from .spectra import format_wavelength, iso3095_level_db, third_octave_levels_db
+from ..analysis.defects import Defect, defect_zones
+from ..evaluation.accuracy import evaluation_bands, load_profile_csv, truth_on_grid
+from ..estimation.binning import apply_bandpass, bandpass_taps
+from ..analysis.spectra import format_wavelength, iso3095_level_db, third_octave_levels_db
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first

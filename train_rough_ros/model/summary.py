@@ -1,7 +1,7 @@
 """Text and JSON summaries of the vehicle model (``train-rough model``)."""
 from typing import Dict, Optional
 
-from . import model as mdl
+from . import linear as mdl
 from .vehicle import Vehicle
 
 

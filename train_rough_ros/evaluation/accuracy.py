@@ -10,9 +10,9 @@ from typing import Dict, Optional
 import numpy as np
 from scipy import signal
 
-from .profile import apply_bandpass, bandpass_taps
-from .sim.track import Defect
-from .spectra import band_edges_m, third_octave_centres_m, third_octave_levels_db
+from ..estimation.binning import apply_bandpass, bandpass_taps
+from ..sim.track import Defect
+from ..analysis.spectra import band_edges_m, third_octave_centres_m, third_octave_levels_db
 
 
 def load_profile_csv(path) -> Dict[str, np.ndarray]:

@@ -2,16 +2,16 @@
 
 ``rigid`` (no file) leaves the track out of the model; any other name is a file in
 ``config/tracks/`` (``ballasted``), or a path to one. A file holds a ``track:`` mapping of the
-fields of :class:`train_rough_ros.model.Track`, units in the names.
+fields of :class:`train_rough_ros.model.linear.Track`, units in the names.
 """
 from dataclasses import fields
 from pathlib import Path
 from typing import Optional
 
-from .errors import UserError
-from .model import Track
-from .paths import config_path
-from .yamlio import load_yaml
+from ..errors import UserError
+from .linear import Track
+from ..paths import config_path
+from ..io.yamlio import load_yaml
 
 RIGID = 'rigid'
 

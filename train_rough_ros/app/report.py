@@ -9,7 +9,7 @@ import html
 import json
 from pathlib import Path
 
-from .errors import UserError
+from ..errors import UserError
 
 _STYLE = """
 body { font-family: sans-serif; margin: 2em; max-width: 1300px; color: #222; }

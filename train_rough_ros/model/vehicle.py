@@ -9,8 +9,8 @@ import math
 from pathlib import Path
 from typing import List, Optional, Tuple
 
-from .errors import UserError
-from .yamlio import load_yaml
+from ..errors import UserError
+from ..io.yamlio import load_yaml
 
 N_WHEELSETS = 4
 N_BOGIES = 2

@@ -6,9 +6,9 @@ ROS parameters). Unknown names and bad values are one-line ``UserError``s.
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Optional
 
-from .errors import UserError
-from .track_file import load_track
-from .yamlio import load_yaml
+from ..errors import UserError
+from ..model.track_file import load_track
+from ..io.yamlio import load_yaml
 
 FILTERS = ('steady_state', 'time_varying')
 MODELS = ('reduced', 'full')
