@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test lint colcon-check bench clean
+.PHONY: venv demo test test-fast lint colcon-check bench clean
 
 venv: $(STAMP)
 
@@ -21,6 +21,12 @@ demo: venv
 
 test: venv
 	$(PY) -m pytest -q test
+
+# The fast subset (< 60 s on 2 cores): no test marked slow, and not the files of end-to-end
+# runs over simulated scenarios or real DDS.
+SLOW_FILES := test_defects test_estimation test_live test_node test_record
+test-fast: venv
+	$(PY) -m pytest -q -m 'not slow' $(SLOW_FILES:%=--ignore=test/%.py) test
 
 lint: venv
 	$(PY) -m pytest -q test/test_lint.py

@@ -35,7 +35,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'train-rough = train_rough_ros.app.cli:main',
+            'train-rough = train_rough_ros.app.cli:console_main',
             'roughness_node = train_rough_ros.ros.node:main',
         ],
     },

@@ -17,8 +17,8 @@ import tempfile
 import matplotlib
 import numpy as np
 
-from train_rough_ros.analysis.defects import read_truth_defects
 from train_rough_ros.evaluation.accuracy import load_profile_csv
+from train_rough_ros.evaluation.defect_accuracy import read_truth_defects
 from train_rough_ros.estimation.params import load_params
 from train_rough_ros.paths import config_path
 from train_rough_ros.app.process import process_bag
@@ -57,7 +57,7 @@ def main():
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         runs = {name: _run(name, tmp) for name in ('default', 'fast', 'fast_rigid_track')}
-    squats = [d for d in runs['default'][3] if d['kind'] == 'squat']
+    squats = [d for d in runs['default'][3] if d.kind == 'squat']
     fig, axes = plt.subplots(len(runs), len(squats), figsize=(3.2 * len(squats), 8.0),
                              sharex=True, squeeze=False)
     for row, (name, (summary, estimate, truth, _, found, loss)) in enumerate(runs.items()):
@@ -67,7 +67,7 @@ def main():
         where = 'ballasted track' if name == 'fast' else 'rigid track'
         for col, squat in enumerate(squats):
             ax = axes[row, col]
-            rail, x0 = squat['rail'], squat['chainage_m']
+            rail, x0 = squat.rail, squat.chainage_m
             near = np.abs(truth['chainage_m'] - x0) < 5.0
             limited = apply_bandpass(truth[f'{rail}_m'][near], taps)
             window = np.abs(truth['chainage_m'][near] - x0) < 0.6
@@ -88,8 +88,8 @@ def main():
                      and abs(float(f['chainage_m']) - x0) < 1.0]
             hit = 'squat' in kinds
             verdict = 'found' if hit else (f'found as {kinds[0]}' if kinds else 'missed')
-            ax.set_title(f"{speed:.0f} m/s, {where}: {squat['length_m'] * 100:.0f} cm, "
-                         f"{squat['depth_m'] * 1e3:.1f} mm, {rail}\n"
+            ax.set_title(f"{speed:.0f} m/s, {where}: {squat.length_m * 100:.0f} cm, "
+                         f"{squat.depth_m * 1e3:.1f} mm, {rail}\n"
                          f"{verdict} (band from {shortest * 100:.1f} cm)",
                          fontsize=8, color='black' if hit else 'tab:red')
             ax.grid(alpha=0.3)

@@ -15,6 +15,12 @@ VEHICLES = ROOT / 'config' / 'vehicles'
 LENGTH_M = 500.0      # shortened scenarios for the quick end-to-end tests
 
 
+def pytest_configure(config):
+    """Register the ``slow`` marker (``make test-fast`` leaves those tests out)."""
+    config.addinivalue_line('markers', 'slow: long (end-to-end runs, DDS, CLI subprocesses); '
+                            'left out of make test-fast')
+
+
 @pytest.fixture(scope='session')
 def coach():
     """Load the Manchester coach with eight sensors."""

@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from conftest import VEHICLES
@@ -61,6 +62,7 @@ def test_model_on_ballasted_track_has_the_track_modes():
     assert 'sleeper' in ' '.join(data['reduced_mode_labels'])
 
 
+@pytest.mark.slow
 def test_wrong_tracks_exit_nonzero_with_one_line(tmp_path):
     unknown = tmp_path / 'unknown.yaml'
     unknown.write_text('track: {rail_mass_kg: 60.0, pad_stifness_n_per_m: 6.5e7}\n')

@@ -4,7 +4,8 @@ import pytest
 from scipy.signal import cont2discrete
 
 from train_rough_ros.model import linear as mdl
-from train_rough_ros.model.discretize import discrete_model, frequency_response, tustin
+from train_rough_ros.model.discretize import (BAND_FRACTION_OF_FS, discrete_model,
+                                              frequency_response, tustin)
 
 FS_HZ = 1000.0
 
@@ -49,7 +50,7 @@ def test_discrete_frequency_response_close_to_continuous(which, request):
 
 def test_prewarping_keeps_the_band_to_a_third_of_fs(reduced):
     """20-320 Hz, each axle box to its own wheel: prewarped within 2.5 dB, Tustin off by > 6."""
-    f_hz = np.linspace(20.0, 0.32 * FS_HZ, 200)
+    f_hz = np.linspace(20.0, BAND_FRACTION_OF_FS * FS_HZ, 200)
     H_c = frequency_response(mdl.state_space(reduced), f_hz)
     for method, low, high in (('tustin_prewarped', 0.0, 2.5), ('tustin', 6.0, np.inf)):
         H_d = frequency_response(discrete_model(reduced, FS_HZ, method), f_hz)
@@ -74,7 +75,7 @@ def test_prewarping_on_track_places_the_rails_too(coach):
     the prewarped model was up to 5.9 dB high.
     """
     on_track = mdl.reduced_model(mdl.full_model(coach, mdl.Track()))
-    f_hz = np.linspace(20.0, 0.32 * FS_HZ, 200)
+    f_hz = np.linspace(20.0, BAND_FRACTION_OF_FS * FS_HZ, 200)
     H_c = frequency_response(mdl.state_space(on_track), f_hz)
     for method, low, high in (('tustin_prewarped', 0.0, 1.6), ('tustin', 10.0, np.inf)):
         d = discrete_model(on_track, FS_HZ, method)

@@ -1,11 +1,16 @@
 """The linear vehicle model: matrix properties, statics, modes, substructuring, outputs."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
+import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
+from train_rough_ros.io.yamlio import load_yaml
 from train_rough_ros.model import linear as mdl
 from train_rough_ros.model.discretize import frequency_response
-from train_rough_ros.model.vehicle import GRAVITY_MPS2
+from train_rough_ros.model.modes import modes
+from train_rough_ros.model.vehicle import GRAVITY_MPS2, vehicle_from_dict
 
 
 def test_matrices_symmetric_and_definite(full):
@@ -56,21 +61,93 @@ def test_static_deflection_matches_hand_calculation(coach, full):
 
 
 def _frequencies(model, kind):
-    return [m.frequency_hz for m in mdl.modes(model) if m.label.startswith(kind)]
+    return [m.frequency_hz for m in modes(model) if m.label.startswith(kind)]
 
 
-def test_natural_frequencies_in_expected_ranges(full):
-    # Car body on its air springs: 0.5-2 Hz (passenger comfort design range).
+def test_natural_frequencies_in_expected_ranges(coach, full):
+    # Car body on its air springs: 0.5-2 Hz (passenger comfort design range); here the
+    # secondary springs in series with the primary ones, sqrt(k / m) / 2 pi = 1.076 Hz, less
+    # a little for the bogies' own motion.
     car = _frequencies(full, 'car body bounce')
-    assert len(car) == 1 and 0.5 <= car[0] <= 2.0
+    k_series = 1 / (1 / (4 * coach.secondary.stiffness_n_per_m)
+                    + 1 / (8 * coach.primary.stiffness_n_per_m))
+    estimate_hz = np.sqrt(k_series / coach.car_body.mass_kg) / (2 * np.pi)
+    assert len(car) == 1 and car[0] < estimate_hz
+    assert car[0] == pytest.approx(estimate_hz, rel=0.01)
     # Bogie frames on the primary springs: 4-20 Hz (bounce and pitch).
-    bogie = _frequencies(full, 'bogie bounce') + _frequencies(full, 'bogie 1 pitch') + \
-        _frequencies(full, 'bogie 2 pitch')
+    bogie = _frequencies(full, 'bogie bounce') + _frequencies(full, 'bogie pitch')
     assert len(bogie) == 4 and all(4.0 <= f <= 20.0 for f in bogie)
     # Wheelset (+ axle boxes) on the Hertz contact stiffness: 80-300 Hz ("P2 resonance"
     # region of a wheelset on a stiff contact, sqrt(2 k_H / m) / 2 pi ~ 170 Hz here).
     wheelset = _frequencies(full, 'wheelset')
     assert len(wheelset) == 8 and all(80.0 <= f <= 300.0 for f in wheelset)
+
+
+def test_frequencies_are_the_undamped_ones_whatever_the_damping(coach, full):
+    undamped_hz = np.sqrt(sla.eigh(full.K, full.M, eigvals_only=True)) / (2 * np.pi)
+    assert [m.frequency_hz for m in modes(full)] == pytest.approx(undamped_hz, rel=1e-9)
+    heavy = _vehicle(coach, secondary_suspension={'damping_ns_per_m': 1.5e5})
+    assert [m.frequency_hz for m in modes(mdl.full_model(heavy))] == \
+        pytest.approx(undamped_hz, rel=1e-9)
+
+
+def test_labels_tell_modes_apart(coach, full, reduced):
+    """Only equal modes (a group of identical bodies) share a label."""
+    for model in (full, reduced, mdl.full_model(coach, mdl.Track())):
+        by_label = {}
+        for m in modes(model):
+            by_label.setdefault(m.label, []).append(m.frequency_hz)
+        for label, f_hz in by_label.items():
+            assert max(f_hz) - min(f_hz) <= 1e-4 * max(f_hz), (label, f_hz)
+    labels = [m.label for m in modes(full)]
+    assert labels.count('car body bounce') == 1 and labels.count('wheelset bounce') == 4
+    assert {'bogie bounce, bogies in phase', 'bogie bounce, bogies opposed',
+            'axle box bounce, sides in phase', 'axle box bounce, sides opposed'} <= set(labels)
+
+
+def test_damping_ratios_of_proportional_damping_are_exact(full):
+    """C = a M + b K keeps the undamped shapes: zeta_i = a / (2 w_i) + b w_i / 2 exactly.
+
+    With a = 20 /s the car body modes (w ~ 5-8 rad/s) are overdamped: two real poles
+    ``w (-zeta +- sqrt(zeta^2 - 1))`` each.
+    """
+    a, b = 20.0, 2e-5
+    model = replace(full, C=a * full.M + b * full.K)
+    w = np.sqrt(sla.eigh(full.K, full.M, eigvals_only=True))
+    zeta = a / (2 * w) + b * w / 2
+    found = modes(model)
+    assert [m.damping_ratio for m in found] == pytest.approx(zeta, rel=1e-6)
+    assert [m.overdamped for m in found] == list(zeta > 1)
+    assert sum(zeta > 1) == 3 and all(m.match_mac > 0.999 for m in found)
+    for m, wi, zi in zip(found, w, zeta):
+        if zi > 1:
+            poles_hz = wi * np.array([zi - np.sqrt(zi ** 2 - 1), zi + np.sqrt(zi ** 2 - 1)])
+            assert m.real_poles_hz == pytest.approx(poles_hz / (2 * np.pi), rel=1e-6)
+
+
+def test_heavy_secondary_damping_makes_one_overdamped_car_body_bounce(coach):
+    """A car body damped to its stiff bogies: two real poles, one mode, one label.
+
+    (The old summary called these poles two "car body bounce" modes of 0.94 and 1.46 Hz.)
+    """
+    heavy = _vehicle(coach, secondary_suspension={'damping_ns_per_m': 1.2e5},
+                     primary_suspension={'stiffness_n_per_m': 1.22e8})
+    found = [m for m in modes(mdl.full_model(heavy)) if m.label == 'car body bounce']
+    assert len(found) == 1 and found[0].overdamped and found[0].match_mac > 0.99
+    p1, p2 = found[0].real_poles_hz
+    assert p1 < found[0].frequency_hz < p2
+    assert found[0].damping_ratio == pytest.approx((p1 + p2) / (2 * np.sqrt(p1 * p2)), rel=1e-3)
+    assert found[0].damping_ratio > 1
+    # The light damping of the default coach: 13 % of critical, the two poles a complex pair.
+    default = [m for m in modes(mdl.full_model(coach)) if m.label == 'car body bounce'][0]
+    assert not default.overdamped and 0.1 < default.damping_ratio < 0.2
+
+
+def _vehicle(coach, **sections):
+    data = load_yaml(coach.source)
+    for section, values in sections.items():
+        data[section].update(values)
+    return vehicle_from_dict(data, source=coach.source)
 
 
 def test_reduced_model_is_the_lower_block_of_the_full_model(full, reduced):
@@ -148,3 +225,21 @@ def test_a_very_stiff_track_is_rigid_track(coach, reduced):
     paths = np.abs(H_rigid).max(axis=0) > 0           # a sensor and its own wheelset's wheels
     assert paths.sum() == 16
     assert np.abs(np.abs(H_track[:, paths] / H_rigid[:, paths]) - 1).max() < 0.01
+
+
+def test_summary_lists_undamped_frequencies_damping_and_overdamped_modes(coach):
+    from train_rough_ros.model.summary import format_model_summary, model_summary
+    heavy = _vehicle(coach, secondary_suspension={'damping_ns_per_m': 1.2e5},
+                     primary_suspension={'stiffness_n_per_m': 1.22e8})
+    summary = model_summary(heavy)
+    n = summary['full_dofs']
+    for key in ('frequencies_hz', 'damping_ratios', 'mode_labels', 'overdamped',
+                'real_poles_hz', 'damped_shape_mac'):
+        assert len(summary[f'full_{key}']) == n, key
+    i = summary['full_mode_labels'].index('car body bounce')
+    assert summary['full_overdamped'][i] and len(summary['full_real_poles_hz'][i]) == 2
+    assert summary['full_damping_ratios'][i] > 1
+    line = next(x for x in format_model_summary(summary).splitlines()
+                if x.strip().startswith('car body bounce'))
+    assert 'overdamped: real poles at' in line
+    assert f"{summary['full_frequencies_hz'][i]:.3f}" in line

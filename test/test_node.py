@@ -1,6 +1,5 @@
 """roughness_node over real DDS, in separate processes; the launch file; bad parameters."""
 import ast
-from dataclasses import replace
 import os
 import subprocess
 import sys
@@ -41,11 +40,11 @@ def _dds_run(tmp_path):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from train_rough_ros.estimation.params import load_params
     from train_rough_ros.app.process import process_bag
+    from train_rough_ros.io.mcap_stream import BagStream
     from train_rough_ros.model.vehicle import load_vehicle
+    from train_rough_ros.pipeline.offline import live_bins
     domain = 40 + os.getpid() % 150
-    # 120 m of track is too short to calibrate the odometry scale (the offline run would
-    # re-bin everything with the final estimate, the live one cannot): both go without.
-    node = _node(domain, '-p', 'scale_calibration:=false')
+    node = _node(domain)                      # default parameters: scale calibration on
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     rclpy.init()
     probe = rclpy.create_node('probe')
@@ -82,12 +81,14 @@ def _dds_run(tmp_path):
         node.wait(timeout=10)
         probe.destroy_node()
         rclpy.shutdown()
-    summary = process_bag(BAG, load_vehicle(ROOT / 'config' / 'vehicles' /
-                                            'manchester_coach.yaml'),
-                          tmp_path / 'out', replace(load_params(ROOT / 'config' /
-                                                                'estimator.yaml'),
-                                                    scale_calibration=False), figure=False)
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'manchester_coach.yaml')
+    params = load_params(ROOT / 'config' / 'estimator.yaml')
+    summary = process_bag(BAG, vehicle, tmp_path / 'out', params, figure=False)
     offline = np.genfromtxt(tmp_path / 'out' / 'roughness.csv', delimiter=',', skip_header=1)
+    node_yaml = yaml.safe_load((ROOT / 'config' / 'node.yaml').read_text())
+    node_params = node_yaml['/**']['ros__parameters']
+    got['in_process'] = live_bins(BagStream(BAG), vehicle, params,
+                                  node_params['sampling_rate_hz'], node_params['max_speed_mps'])
     return got, offline, summary
 
 
@@ -126,8 +127,23 @@ def test_every_sample_arrives_and_none_is_lost(dds_run):
                for v in inputs.values())
 
 
+def test_node_publishes_what_the_shared_pipeline_gives_in_process(dds_run):
+    """Over DDS, between processes, the node's bins are the pipeline's: same code, same data."""
+    got = dds_run[0]
+    for rail in ('left', 'right'):
+        live = np.array(got[rail])
+        ref = got['in_process']['bins'][rail]
+        index = np.round((live[:, 0] - ref.chainage_m[0]) / 0.01).astype(int)
+        assert np.allclose(ref.chainage_m[index], live[:, 0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(live[:, 1], ref.roughness_m[index], rtol=0, atol=1e-15)
+        # Everything the pipeline finished before the bag ended was published.
+        final = ref.chainage_m[np.isfinite(ref.roughness_m)] <= live[-1, 0]
+        assert len(live) == final.sum()
+
+
 def test_live_profile_matches_offline_processing(dds_run):
-    got, offline, _ = dds_run
+    """``process`` re-bins with the final odometry scale; the node used the scale known then."""
+    got, offline, summary = dds_run
     defects = [(s.name, {kv.key: kv.value for kv in s.values}) for s in got['defects']]
     welds = [float(v['chainage_m']) for name, v in defects
              if name == 'defect/left' and v['kind'] == 'weld']
@@ -136,14 +152,17 @@ def test_live_profile_matches_offline_processing(dds_run):
         live = np.array(got[rail])
         reference = np.interp(live[:, 0], offline[:, 0], offline[:, column])
         overlap = live[:, 0] > 40.0                             # after the start-up transient
-        assert np.corrcoef(live[overlap, 1], reference[overlap])[0, 1] >= 0.99
+        assert np.corrcoef(live[overlap, 1], reference[overlap])[0, 1] >= 0.999
+        # The refinement moves a bin by (final scale - scale then) x distance: here the scale
+        # stays within 1e-5 of 0, a shift < 1.2 mm over the 120 m, far below the 1 cm bins.
+        assert abs(summary['odometry_scale_error']) < 1e-5
 
 
 @pytest.mark.parametrize('args, message', [
     (['-p', 'vehicle_file:=/nonexistent/coach.yaml'], 'file not found'),
     (['-p', 'q_p_m2:=-1.0'], 'q_p_m2: must be > 0'),
     (['-p', 'sensor_names:=[a]', '-p', 'sensor_wheelsets:=[7]', '-p', 'sensor_sides:=[left]'],
-     'wheelset must be 1..4'),
+     'wheelset: must be 1..4'),
     (['-p', 'input_queue_depth:=50'], 'holds less than 4 processing periods'),
     (['-p', 'sensor_frame_ids:=[a, b]'], 'sensor_frame_ids has 2 entries for 8 sensors'),
     (['-p', 'track:=gravel'], "track 'gravel': no such track file"),

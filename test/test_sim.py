@@ -8,7 +8,7 @@ from scipy import signal
 from train_rough_ros.model import linear as mdl
 from train_rough_ros.sim.scenario import load_scenario, Sensors
 from train_rough_ros.sim.simulate import simulate
-from train_rough_ros.sim.track import Defect, synthesize_profile, target_level_db
+from train_rough_ros.sim.rails import Defect, synthesize_profile, target_level_db
 from train_rough_ros.sim.truth import build_truth_system, static_equilibrium
 from train_rough_ros.analysis.spectra import third_octave_centres_m, third_octave_levels_db
 from train_rough_ros.model.vehicle import GRAVITY_MPS2

@@ -54,6 +54,11 @@ def test_yaml_exponent_without_dot_is_a_number(tmp_path):
     (lambda d: d['contact'].update(half_gauge_m=0), 'contact.half_gauge_m: must be > 0'),
     (lambda d: d['contact'].update(hertz_constant_n_per_m1p5=float('nan')), 'must be finite'),
     (lambda d: d.pop('sensors'), 'sensors: missing'),
+    (lambda d: d['car_body'].update(mass_kg=None), 'car_body.mass_kg: must be a number > 0'),
+    (lambda d: d['bogie'].update(mass_lb=3), 'unknown key (allowed: mass_kg, pitch_inertia'),
+    (lambda d: d['sensors'][0].update(wheelset=1.5), 'sensors[0].wheelset: must be an integer'),
+    (lambda d: d['primary_suspension'].update(damping_ns_per_m=-1.0),
+     'primary_suspension.damping_ns_per_m: must be >= 0'),
 ])
 def test_bad_vehicle_is_one_line_naming_the_key(edit, message):
     data = copy.deepcopy(_raw())
@@ -71,3 +76,25 @@ def test_missing_and_malformed_files(tmp_path):
     bad.write_text('car_body: [1, 2\n')
     with pytest.raises(UserError, match='not valid YAML'):
         load_vehicle(bad)
+
+
+def test_an_undamped_element_is_allowed():
+    data = copy.deepcopy(_raw())
+    data['primary_suspension']['damping_ns_per_m'] = 0
+    assert vehicle_from_dict(data).primary.damping_ns_per_m == 0.0
+
+
+def test_sensor_lists_from_elsewhere_are_checked_alike():
+    """The node's sensor parameters go through the same check as the file's list."""
+    from train_rough_ros.model.vehicle import sensors_from_list
+    entries = [{'name': 'a', 'wheelset': 1, 'side': 'left'},
+               {'name': 'a', 'wheelset': 2, 'side': 'left'}]
+    with pytest.raises(UserError, match="node: sensors\\[1\\].name: duplicate sensor name 'a'"):
+        sensors_from_list(entries, 'node')
+    assert [s.axle_box_index for s in sensors_from_list(entries[:1], 'node')] == [0]
+
+
+def test_rail_of_wheel_follows_the_wheel_order(coach):
+    from train_rough_ros.model.vehicle import rail_of_wheel
+    assert [rail_of_wheel(w) for w in range(8)] == [n.split('_')[1] for n in coach.wheel_names()]
+    assert rail_of_wheel(0) == 'left' and rail_of_wheel(7) == 'right'

@@ -21,15 +21,24 @@ A defect is declared where a path's ``max_L z_L`` exceeds its threshold, the amp
 profile exceeds ``min_depth_m`` and ``z / threshold`` is the largest within ``exclusion_m``
 (over both paths); the best template gives length and depth. The detector is causal: a bin's
 decision needs the profile up to the longest template's half-length plus ``exclusion_m``
-ahead (:attr:`DefectDetector.delay_m`) and only the past for the background, so the live node
-and offline processing, fed the same bins, find the same defects. Kinds: ``squat`` (short
-path, a dip), ``weld`` (long path, a dip or a peak), else ``unknown``.
+ahead (:attr:`DefectDetector.delay_m`) and only the past for the background, whose spread is
+taken in blocks on the grid (not per push), so the live node and offline processing, fed the
+same bins in whatever chunks, find the same defects with the same scores. Every defect below
+:attr:`DefectDetector.final_m` has been reported (what the section spectra wait for). Kinds:
+``squat`` (short path, a dip), ``weld`` (long path, a dip or a peak), else ``unknown``.
+
+:func:`detector_params_from_dict` validates settings from a parameter file (``detector:``);
+:func:`read_defects_csv` reads ``defects.csv`` back. Scoring against a simulator's truth is
+:mod:`train_rough_ros.evaluation`'s.
 """
-from dataclasses import dataclass
-from typing import List, Optional, Sequence
+from dataclasses import dataclass, fields, replace
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy import signal
+
+from ..checks import check_keys, check_number, fail
+from ..estimation.dsp import fft_convolve
+from ..io.csvio import read_rows
 
 
 @dataclass(frozen=True)
@@ -64,12 +73,14 @@ class Defect:
     depth_m: float
     length_m: float
     score: float
-    sigma: float = 0.0             # significance z (multiples of the background spread)
     peak: bool = False
     severe: bool = False           # depth >= severe_depth_m: an error, not a warning
 
 
 _SLOPE = np.array([0.5, 0.0, -0.5])      # central difference (per bin)
+SQUAT_BACK_M = 0.2         # a squat is placed up to this far before the bin that decides it
+WELD_REACH_M = 0.5         # a weld-deep dip is looked for this far either side of a squat
+BRIDGE_HALF_WIDTH_M = 1.0  # a defect's zone (bridged in the spectra): max(this, its length)
 
 
 def _template(length: float, bin_m: float, taps: np.ndarray, slope: bool) -> np.ndarray:
@@ -112,13 +123,16 @@ class _Path:
 
     def extend(self, segment: np.ndarray, pad: int, count: int) -> None:
         """Amplitudes of ``count`` new bins; ``segment`` holds them with ``pad`` either side."""
-        new = [signal.oaconvolve(segment, k[::-1], mode='same')[pad:pad + count]
+        new = [fft_convolve(segment, k[::-1], mode='same')[pad:pad + count]
                for k in self.kernels]
         start = self.offset + self.amplitude.shape[1]          # global index of the first
         self.amplitude = np.concatenate([self.amplitude, np.array(new)], axis=1)
         if not self.spread:
             return
-        blocks = np.arange(start, start + count, self.block)
+        # Blocks start at multiples of ``block`` (global bins): the spread a bin gets does not
+        # depend on how the bins were chunked (live and offline see the same).
+        first = start - start % self.block
+        blocks = np.arange(first, start + count, self.block)
         spreads = np.full((len(self.kernels), len(blocks)), np.inf)  # too little background
         # Neighbouring bins are strongly correlated: every 4th is as good and 4x cheaper.
         full = blocks >= self.background
@@ -132,7 +146,7 @@ class _Path:
             # Shorter than the background window: all bins since global bin 0.
             history = self.amplitude[:, 0 - self.offset:blocks[b] - self.offset:4]
             spreads[:, b] = _mad(history)
-        sigma = np.repeat(spreads, self.block, axis=1)[:, :count]
+        sigma = np.repeat(spreads, self.block, axis=1)[:, start - first:start - first + count]
         self.sigma = np.concatenate([self.sigma, sigma], axis=1)
 
     def forget_before(self, index: int) -> None:
@@ -193,11 +207,26 @@ class DefectDetector:
         self.keep = (int(round(p.background_m / bin_m)) + 2 * self.half + 2 * self.exclusion
                      + int(round(0.5 / bin_m)))
         self.batch = int(round(5.0 / bin_m))     # work in steps of >= 5 m: cheaper, same result
+        self.flushed = False
 
     @property
     def delay_m(self) -> float:
         """How far behind the newest bin a decision can come (m): look-ahead plus batching."""
         return (self.half + self.exclusion + self.batch) * self.bin_m
+
+    @property
+    def final_m(self) -> float:
+        """Chainage below which every defect has been reported (m; -inf before any decision).
+
+        Bins below ``decided`` are decided, but a later decision places a squat up to
+        ``SQUAT_BACK_M`` before its bin and a weld up to ``WELD_REACH_M`` either side of it.
+        After :meth:`flush`, +inf.
+        """
+        if self.flushed:
+            return np.inf
+        if self.x0 is None:
+            return -np.inf
+        return self.x0 + self.decided * self.bin_m - max(SQUAT_BACK_M, WELD_REACH_M)
 
     def push(self, chainage_m: np.ndarray, roughness_m: np.ndarray) -> List[Defect]:
         """Add finished bins (uniform grid, increasing); return the defects now decided."""
@@ -213,7 +242,9 @@ class DefectDetector:
 
     def flush(self) -> List[Defect]:
         """End of the data: decide the remaining bins (the profile ends there)."""
-        return self._decide(final=True)
+        found = self._decide(final=True)
+        self.flushed = True
+        return found
 
     def _decide(self, final: bool) -> List[Defect]:
         """Compute the new bins' significance and decide those far enough behind (local)."""
@@ -299,7 +330,7 @@ class DefectDetector:
 
     def _deep_long_dip(self, i: int, short_depth_m: float) -> Optional[int]:
         """Bin of a weld-deep dip on the long templates within 0.5 m of ``i``, or None."""
-        reach = int(round(0.5 / self.bin_m))
+        reach = int(round(WELD_REACH_M / self.bin_m))
         lo = max(self.offset, i - reach)
         hi = min(i + reach + 1, self.offset + self.weld_depth.amplitude.shape[1])
         dips = self.weld_depth.amplitude[:, lo - self.offset:hi - self.offset].max(axis=0)
@@ -314,7 +345,7 @@ class DefectDetector:
         z, k = self.squat.z(i, i + 1)
         # The impact's ringing follows the squat: place and size it by the deepest dip the
         # short templates fit in the 0.2 m up to the detection.
-        back = int(round(0.2 / self.bin_m))
+        back = int(round(SQUAT_BACK_M / self.bin_m))
         first = max(self.offset, i - back)
         window = self._amplitudes(self.depth_kernels, first, i + 2)
         kk, j = np.unravel_index(int(np.argmax(window)), window.shape)
@@ -342,7 +373,7 @@ class DefectDetector:
               threshold: float) -> Defect:
         return Defect(chainage_m=float(self.x0 + i * self.bin_m), rail=self.rail, kind=kind,
                       depth_m=abs(amplitude), length_m=float(length),
-                      score=float(min(1.0, 0.5 * z / threshold)), sigma=z,
+                      score=float(min(1.0, 0.5 * z / threshold)),
                       peak=amplitude < 0, severe=abs(amplitude) >= self.params.severe_depth_m)
 
 
@@ -354,105 +385,104 @@ def detect(chainage_m: np.ndarray, roughness_m: np.ndarray, rail: str, taps: np.
     return detector.push(chainage_m, roughness_m) + detector.flush()
 
 
-def match(detections: Sequence[Defect], truth: Sequence[dict], tolerance_m: float = 1.0):
-    """Pair detections with true defects (same rail, nearest within ``tolerance_m``).
-
-    Returns ``(pairs, false_alarms, missed)`` with ``pairs`` as (truth, detection) tuples.
-    """
-    pairs, used = [], set()
-    for t in truth:
-        candidates = [(abs(d.chainage_m - t['chainage_m']), i) for i, d in enumerate(detections)
-                      if d.rail == t['rail'] and i not in used
-                      and abs(d.chainage_m - t['chainage_m']) <= tolerance_m]
-        if candidates:
-            _, i = min(candidates)
-            used.add(i)
-            pairs.append((t, detections[i]))
-    false_alarms = [d for i, d in enumerate(detections) if i not in used]
-    missed = [t for t in truth if all(t is not p[0] for p in pairs)]
-    return pairs, false_alarms, missed
-
-
 def defect_zones(chainage_m: np.ndarray, defects: Sequence[Defect],
-                 half_width_m: float = 1.0) -> np.ndarray:
-    """Mark bins within ``max(half_width_m, length)`` of a detected defect (to bridge them)."""
-    mask = np.zeros(len(chainage_m), dtype=bool)
+                 half_width_m: float = BRIDGE_HALF_WIDTH_M) -> np.ndarray:
+    """Mark bins within ``max(half_width_m, length)`` of a defect (to bridge them).
+
+    ``defects``: anything with ``chainage_m`` and ``length_m`` (detections or true defects).
+    """
+    x = np.asarray(chainage_m, dtype=float)
+    mask = np.zeros(len(x), dtype=bool)
+    ordered = len(x) < 2 or bool(np.all(np.diff(x) > 0))
     for d in defects:
-        mask |= np.abs(chainage_m - d.chainage_m) <= max(half_width_m, d.length_m)
+        reach = max(half_width_m, d.length_m)
+        # On a sorted grid only the bins near the defect are tested (an hour is 7.2 M
+        # bins), with a margin so that the exact test below decides at the edges.
+        lo, hi = ((np.searchsorted(x, d.chainage_m - reach - 1e-6),
+                   np.searchsorted(x, d.chainage_m + reach + 1e-6, side='right'))
+                  if ordered else (0, len(x)))
+        mask[lo:hi] |= np.abs(x[lo:hi] - d.chainage_m) <= reach
     return mask
+
+
+def bridge_reach_m(params: Optional[DetectorParams] = None) -> float:
+    """How far a detection's zone can reach from its chainage (m): its length is a template's."""
+    params = params or DetectorParams()
+    return max(BRIDGE_HALF_WIDTH_M, max(params.template_lengths_m))
+
+
+DEFECT_COLUMNS = ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'score')
 
 
 def write_defects_csv(path, defects: Sequence[Defect]) -> None:
     """``chainage_m,rail,kind,depth_m,length_m,score`` per detection."""
     with open(path, 'w', encoding='utf-8') as stream:
-        stream.write('chainage_m,rail,kind,depth_m,length_m,score\n')
+        stream.write(','.join(DEFECT_COLUMNS) + '\n')
         for d in defects:
             stream.write(f'{d.chainage_m:.3f},{d.rail},{d.kind},{d.depth_m:.4e},'
                          f'{d.length_m:.3f},{d.score:.3f}\n')
 
 
-def read_truth_defects(path) -> List[dict]:
-    """Read a simulated bag's ``truth/defects.csv``."""
-    rows = []
-    with open(path, encoding='utf-8') as stream:
-        header = stream.readline().strip().split(',')
-        for line in stream:
-            if line.strip():
-                row = dict(zip(header, line.strip().split(',')))
-                for key in ('chainage_m', 'depth_m', 'length_m'):
-                    row[key] = float(row[key])
-                rows.append(row)
-    return rows
+def read_defects_csv(path, severe_depth_m: float = DetectorParams.severe_depth_m) -> List[Defect]:
+    """Read a ``defects.csv`` written by :func:`write_defects_csv` back into detections.
 
-
-MIN_WELD_SEPARABILITY = 6.0
-
-
-def defect_scores(detections: Sequence[Defect], truth: Sequence[dict], length_m: float,
-                  min_squat_length_m: float = 0.0, tolerance_m: float = 1.0,
-                  weld_separability: Optional[Sequence[float]] = None,
-                  min_weld_separability: float = MIN_WELD_SEPARABILITY) -> dict:
-    """Recall per kind, false alarms per km, location and weld-depth errors vs the truth.
-
-    Squats no longer than ``min_squat_length_m`` (``2 v / fs``: shorter than one sample of
-    travel each way) are reported but not counted in the squat recall. Likewise welds whose
-    best achievable significance against their rail's own random roughness
-    (``weld_separability``, one per true weld, from :func:`evaluate.weld_separability`) is
-    below ``min_weld_separability``: an ideal detector set just above the background's
-    maximum over a km (4.3-4.7 on these rails; threshold 4.7) finds a weld of 6 nine times in
-    ten (its statistic ~ N(d', 1)), one of 4 a quarter of the time. ``weld_recall_all`` counts
-    every weld.
+    ``peak`` is not in the file (False); ``severe`` is ``depth_m >= severe_depth_m``.
     """
-    pairs, false_alarms, missed = match(detections, truth, tolerance_m)
-    found = {id(t) for t, _ in pairs}
+    numbers = ('chainage_m', 'depth_m', 'length_m', 'score')
+    return [Defect(chainage_m=row['chainage_m'], rail=row['rail'], kind=row['kind'],
+                   depth_m=row['depth_m'], length_m=row['length_m'], score=row['score'],
+                   severe=row['depth_m'] >= severe_depth_m)
+            for row in read_rows(path, required=DEFECT_COLUMNS, numeric=numbers)]
 
-    def recall(items):
-        return (sum(id(t) in found for t in items) / len(items)) if items else None
-    all_welds = [t for t in truth if t['kind'] == 'weld']
-    if weld_separability is not None and len(weld_separability) != len(all_welds):
-        raise ValueError(f'{len(weld_separability)} separabilities for {len(all_welds)} welds')
-    separable = dict(zip(map(id, all_welds), weld_separability or ()))
-    welds = [t for t in all_welds if separable.get(id(t), np.inf) >= min_weld_separability]
-    squats = [t for t in truth if t['kind'] == 'squat' and t['length_m'] > min_squat_length_m]
-    weld_depth = [d.depth_m / t['depth_m'] - 1 for t, d in pairs if t['kind'] == 'weld']
 
-    def described(t):
-        row = {k: t[k] for k in ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m')}
-        if id(t) in separable:
-            row['separability'] = round(separable[id(t)], 2)
-        return row
-    return {
-        'true_defects': len(truth), 'detections': len(detections), 'matched': len(pairs),
-        'weld_recall': recall(welds), 'squat_recall': recall(squats),
-        'weld_recall_all': recall(all_welds), 'welds_counted': len(welds),
-        'min_weld_separability': min_weld_separability if separable else None,
-        'squats_counted': len(squats), 'min_squat_length_m': min_squat_length_m,
-        'false_alarms': len(false_alarms),
-        'false_alarms_per_km': len(false_alarms) / max(length_m, 1.0) * 1000.0,
-        'mean_location_error_m': float(np.mean([abs(d.chainage_m - t['chainage_m'])
-                                                for t, d in pairs])) if pairs else None,
-        'weld_depth_errors': [round(e, 3) for e in weld_depth],
-        'max_abs_weld_depth_error': float(np.max(np.abs(weld_depth))) if weld_depth else None,
-        'missed': [described(t) for t in missed],
-        'kinds_correct': sum(t['kind'] == d.kind for t, d in pairs),
-    }
+def _check_lengths(value, source: str, key: str) -> Tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or not value:
+        fail(source, key, f'must be a list of lengths (m), got {value!r}')
+    return tuple(check_number(v, key=f'{key}[{i}]', source=source, low=0.0, high=10.0,
+                              low_open=True) for i, v in enumerate(value))
+
+
+# name -> (low, high, low_open) of each number of DetectorParams (units in the names).
+_RANGES = {
+    'weld_threshold_sigma': (0.0, 1000.0, True), 'squat_threshold_sigma': (0.0, 1000.0, True),
+    'min_depth_m': (0.0, 0.01, False), 'background_m': (0.0, 10000.0, True),
+    'min_background_m': (0.0, 10000.0, True), 'exclusion_m': (0.0, 1000.0, False),
+    'squat_max_length_m': (0.0, 10.0, True), 'weld_min_length_m': (0.0, 10.0, True),
+    'severe_depth_m': (0.0, 0.01, True), 'block_m': (0.0, 1000.0, True),
+    'weld_over_squat_depth_m': (0.0, 0.01, True),
+}
+
+
+def detector_params_from_dict(data, source: str = '<memory>', section: str = 'detector',
+                              base: Optional[DetectorParams] = None) -> DetectorParams:
+    """Validate ``data`` (some of the detector's settings) on top of ``base`` (the defaults).
+
+    Unknown keys, numbers out of range (depths in m: 0.05 is 5 cm, not 0.05 mm) and settings
+    that leave a path without templates give a one-line ``UserError`` naming ``source`` and
+    ``section.key``.
+    """
+    prefix = f'{section}.' if section else ''
+    data = check_keys(data if data is not None else {}, allowed=[f.name for f in
+                                                                 fields(DetectorParams)],
+                      source=source, section=section, noun='setting')
+    values = {}
+    for name, value in data.items():
+        if name == 'template_lengths_m':
+            values[name] = _check_lengths(value, source, prefix + name)
+        else:
+            low, high, low_open = _RANGES[name]
+            values[name] = check_number(value, key=prefix + name, source=source, low=low,
+                                        high=high, low_open=low_open)
+    params = replace(base or DetectorParams(), **values)
+    lengths = params.template_lengths_m
+    if not any(L >= params.weld_min_length_m for L in lengths):
+        fail(source, prefix + 'template_lengths_m', 'none is >= weld_min_length_m '
+             f'({params.weld_min_length_m:g} m): the weld path has no template')
+    if not any(L <= params.squat_max_length_m for L in lengths):
+        fail(source, prefix + 'template_lengths_m', 'none is <= squat_max_length_m '
+             f'({params.squat_max_length_m:g} m): the squat path has no template')
+    for short, long in (('min_background_m', 'background_m'), ('block_m', 'background_m')):
+        if getattr(params, short) > getattr(params, long):
+            fail(source, prefix + short, f'must be <= {long} ({getattr(params, long):g} m), '
+                 f'got {getattr(params, short):g}')
+    return params

@@ -5,13 +5,13 @@ ISO 3095's limit is a smooth rail; worn rail lies some 10 dB above it, corrugati
 limit is what a wrong vehicle file or track gives (measured: a rigid-track bag processed with
 ``--track ballasted``, +43 dB; the +10 dB worn rail of ``flexible_track``, +11 dB, and with the
 filter on rigid track instead of ballasted, +22 dB). Used offline on the section spectra
-(:func:`plausibility_warnings`) and live on the bins as they come (:class:`LevelMonitor`).
+(:func:`plausibility_warnings`) and live on each section as it completes (:class:`LevelMonitor`).
 """
-from typing import Dict, List
+from typing import Dict, Iterable, List
 
 import numpy as np
 
-from .spectra import iso3095_level_db, section_levels_db
+from .spectra import iso3095_level_db
 
 IMPLAUSIBLE_EXCESS_DB = 35.0
 
@@ -51,39 +51,23 @@ def plausibility_warnings(levels: Dict[str, np.ndarray], bands: np.ndarray,
 
 
 class LevelMonitor:
-    """Live: the same check on each completed ``section_m`` of one rail's bins.
+    """Live: the same check on each completed section of one rail.
 
-    Keeps the worst-band excess of the last ``keep`` sections; :attr:`implausible` follows
-    their median.
+    Fed the sections of :class:`~train_rough_ros.analysis.sections.SectionLevels` (defect
+    zones bridged, as offline); keeps the worst-band excess of the last ``keep`` sections
+    with levels; :attr:`implausible` follows their median.
     """
 
-    def __init__(self, bands: np.ndarray, bin_m: float, section_m: float = 100.0,
-                 keep: int = 5):
-        self.bands, self.bin_m, self.section_m, self.keep = bands, bin_m, section_m, keep
-        self._x: List[np.ndarray] = []
-        self._r: List[np.ndarray] = []
-        self._start_m = None
+    def __init__(self, bands_m: np.ndarray, *, keep: int = 5):
+        self.bands, self.keep = np.asarray(bands_m, dtype=float), keep
         self.excess_db: List[float] = []
 
-    def push(self, chainage_m: np.ndarray, roughness_m: np.ndarray) -> None:
-        """Add finished bins (increasing chainage); analyse each section they complete."""
-        if not len(chainage_m):
-            return
-        if self._start_m is None:
-            self._start_m = float(np.floor(chainage_m[0] / self.section_m) * self.section_m)
-        self._x.append(np.asarray(chainage_m, float))
-        self._r.append(np.asarray(roughness_m, float))
-        while self._x and self._x[-1][-1] >= self._start_m + self.section_m:
-            x, r = np.concatenate(self._x), np.concatenate(self._r)
-            end = self._start_m + self.section_m
-            inside = (x >= self._start_m) & (x < end)
-            if inside.any():
-                _, levels = section_levels_db(x[inside], r[inside], self.section_m, self.bands)
-                excess = worst_band_excess_db(levels, self.bands)
-                self.excess_db = (self.excess_db
-                                  + [float(e) for e in excess if np.isfinite(e)])[-self.keep:]
-            self._x, self._r = [x[x >= end]], [r[x >= end]]
-            self._start_m = end
+    def push(self, sections: Iterable) -> None:
+        """Add completed sections (anything with ``levels_db``, one level per band)."""
+        for section in sections:
+            excess = worst_band_excess_db(section.levels_db, self.bands)[0]
+            if np.isfinite(excess):
+                self.excess_db = (self.excess_db + [float(excess)])[-self.keep:]
 
     @property
     def implausible(self) -> bool:

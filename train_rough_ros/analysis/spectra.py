@@ -4,6 +4,9 @@ A roughness level in one band is ``L_r = 10 lg(r_rms^2 / r_0^2)``, ``r_0 = 1 um`
 with ``r_rms^2`` the profile's variance in that band, computed here by Parseval from the FFT
 of the (detrended, Hann-tapered and power-corrected) profile.
 """
+from functools import lru_cache
+from typing import Optional
+
 import numpy as np
 
 R0_M = 1e-6
@@ -13,8 +16,10 @@ ISO3095_WAVELENGTH_M = np.array([0.40, 0.315, 0.25, 0.20, 0.16, 0.125, 0.10, 0.0
                                  0.05, 0.04, 0.0315, 0.025, 0.02])
 ISO3095_LEVEL_DB = np.array([17.1, 15.0, 13.0, 11.0, 9.0, 7.0, 4.9, 2.9, 0.9, -1.1, -3.2,
                              -5.0, -5.6, -6.2])
-
-_THIRD = 2.0 ** (1.0 / 3.0)
+# A section has levels if its bins cover this fraction of it, and at most this fraction
+# of them is NaN.
+MIN_COVERED_FRACTION = 0.9
+MAX_UNKNOWN_FRACTION = 0.1
 
 
 def third_octave_centres_m(longest_m: float, shortest_m: float) -> np.ndarray:
@@ -33,6 +38,16 @@ def band_edges_m(centre_m):
     """Long and short edge wavelengths of the 1/3-octave band(s) around ``centre_m``."""
     centre_m = np.asarray(centre_m, dtype=float)
     return centre_m * 2 ** (1 / 6), centre_m * 2 ** (-1 / 6)
+
+
+def section_bands_m(shortest_m: float, longest_m: float = 1.0) -> np.ndarray:
+    """1/3-octave centres whose whole band lies inside [shortest_m, longest_m].
+
+    The bands of the section spectra, the plausibility check and the accuracy figures.
+    """
+    centres = third_octave_centres_m(longest_m, shortest_m)
+    long_edge, short_edge = band_edges_m(centres)
+    return centres[(short_edge >= shortest_m * 0.999) & (long_edge <= longest_m * 1.13)]
 
 
 def iso3095_level_db(wavelength_m, extend_to_m: float = 3.0) -> np.ndarray:
@@ -54,6 +69,22 @@ def iso3095_level_db(wavelength_m, extend_to_m: float = 3.0) -> np.ndarray:
     return np.where(lam > extend_to_m * 1.0001, np.nan, out)
 
 
+@lru_cache(maxsize=4)
+def _cached_power_hann(n: int) -> np.ndarray:
+    window = np.hanning(n)
+    window = window / np.sqrt(np.mean(window ** 2))
+    window.flags.writeable = False
+    return window
+
+
+def _power_hann(n: int) -> np.ndarray:
+    """Hann window of ``n`` points scaled to unit mean power (a section's length: cached)."""
+    if n > 100_000:
+        window = np.hanning(n)
+        return window / np.sqrt(np.mean(window ** 2))
+    return _cached_power_hann(n)
+
+
 def third_octave_levels_db(profile_m: np.ndarray, dx_m: float, centres_m: np.ndarray,
                            taper: bool = True) -> np.ndarray:
     """Roughness level per 1/3-octave band (dB re 1 um) of a uniformly sampled profile.
@@ -68,11 +99,12 @@ def third_octave_levels_db(profile_m: np.ndarray, dx_m: float, centres_m: np.nda
     if not np.all(np.isfinite(r)):
         raise ValueError('profile contains NaN or inf')
     n = len(r)
-    x = np.arange(n)
-    r = r - np.polyval(np.polyfit(x, r, 1), x)
+    # The least-squares line, in closed form about the centre (polyfit's, 10x faster: a
+    # run has a section every 100 m).
+    x = np.arange(n) - (n - 1) / 2.0
+    r = r - r.mean() - x * (np.dot(x, r) / np.dot(x, x))
     if taper:
-        window = np.hanning(n)
-        r = r * window / np.sqrt(np.mean(window ** 2))
+        r = r * _power_hann(n)
     spectrum = np.fft.rfft(r)
     power = np.abs(spectrum) ** 2 / n ** 2
     power[1:] *= 2.0
@@ -81,9 +113,11 @@ def third_octave_levels_db(profile_m: np.ndarray, dx_m: float, centres_m: np.nda
     wavenumber = np.fft.rfftfreq(n, d=dx_m)                    # cycles per metre
     long_edge, short_edge = band_edges_m(centres_m)
     levels = np.empty(len(centres_m))
-    for i, (lo_k, hi_k) in enumerate(zip(1.0 / long_edge, 1.0 / short_edge)):
-        inside = (wavenumber >= lo_k) & (wavenumber < hi_k)
-        variance = power[inside].sum()
+    # The bins with lo_k <= wavenumber < hi_k (wavenumber increases).
+    starts = np.searchsorted(wavenumber, 1.0 / long_edge, side='left')
+    stops = np.searchsorted(wavenumber, 1.0 / short_edge, side='left')
+    for i, (start, stop) in enumerate(zip(starts, stops)):
+        variance = power[start:stop].sum()
         levels[i] = 10 * np.log10(variance / R0_M ** 2) if variance > 0 else -np.inf
     return levels
 
@@ -97,6 +131,27 @@ def format_wavelength(wavelength_m: float) -> str:
     return f'{best / 100:g} m' if best >= 100 else f'{best:g} cm'
 
 
+def bridged(profile_m: np.ndarray, bridge: Optional[np.ndarray] = None) -> np.ndarray:
+    """Return the profile with unknown bins NaN and the known ``bridge`` bins set to zero."""
+    values = np.where(np.isfinite(profile_m), profile_m, np.nan)
+    if bridge is not None:
+        values = np.where(bridge & np.isfinite(values), 0.0, values)
+    return values
+
+
+def one_section_levels_db(values_m: np.ndarray, dx_m: float, section_m: float,
+                          centres_m: np.ndarray) -> np.ndarray:
+    """``L_r`` per band of one section's bins (:func:`bridged`); NaN if too few are known.
+
+    Too few: the bins cover less than ``MIN_COVERED_FRACTION`` of ``section_m``, or more than
+    ``MAX_UNKNOWN_FRACTION`` of them are NaN. The NaN bins count as zero in the spectrum.
+    """
+    if len(values_m) * dx_m < MIN_COVERED_FRACTION * section_m or \
+            np.isnan(values_m).mean() > MAX_UNKNOWN_FRACTION:
+        return np.full(len(centres_m), np.nan)
+    return third_octave_levels_db(np.where(np.isnan(values_m), 0.0, values_m), dx_m, centres_m)
+
+
 def section_levels_db(chainage_m: np.ndarray, profile_m: np.ndarray, section_m: float,
                       centres_m: np.ndarray, bridge: np.ndarray = None):
     """EN 15610-style levels per track section: ``L_r`` per 1/3-octave band for each section.
@@ -104,20 +159,15 @@ def section_levels_db(chainage_m: np.ndarray, profile_m: np.ndarray, section_m: 
     ``profile_m`` (n,) on a uniform grid; sections of ``section_m`` start at multiples of it.
     ``bridge`` (n,) marks bins to exclude (isolated defects), set to zero before the
     analysis as EN 15610 asks. Returns the section starts (k,) and levels (k, n_bands); a
-    section with less than 90 % of its bins known is NaN.
+    section with less than 90 % of its bins known is NaN. The streaming counterpart is
+    :class:`~train_rough_ros.analysis.sections.SectionLevels`.
     """
     dx = float(np.median(np.diff(chainage_m)))
-    values = np.where(np.isfinite(profile_m), profile_m, np.nan)
-    if bridge is not None:
-        values = np.where(bridge & np.isfinite(values), 0.0, values)
+    values = bridged(profile_m, bridge)
     first = np.floor(chainage_m[0] / section_m) * section_m
     starts = np.arange(first, chainage_m[-1], section_m)
     levels = np.full((len(starts), len(centres_m)), np.nan)
     for k, x0 in enumerate(starts):
         inside = (chainage_m >= x0) & (chainage_m < x0 + section_m)
-        segment = values[inside]
-        if inside.sum() * dx < 0.9 * section_m or np.isnan(segment).mean() > 0.1:
-            continue
-        segment = np.where(np.isnan(segment), 0.0, segment)
-        levels[k] = third_octave_levels_db(segment, dx, centres_m)
+        levels[k] = one_section_levels_db(values[inside], dx, section_m, centres_m)
     return starts, levels

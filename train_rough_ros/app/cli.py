@@ -5,6 +5,7 @@ stderr, ``train-rough: error: ...``, and exit status 2; nothing is left behind a
 """
 import argparse
 import json
+import os
 import sys
 
 from ..errors import UserError
@@ -43,16 +44,26 @@ def _cmd_simulate(args) -> int:
 
 def _load_params(path, track=None):
     """Load the parameter file (default config/estimator.yaml); ``track`` replaces its track."""
-    from ..estimation.params import EstimatorParams, load_params, params_from_dict
+    return _load_run_params(path, track)[0]
+
+
+def _load_run_params(path, track=None):
+    """Estimator and detector parameters from one file (its ``detector:`` section)."""
+    from ..analysis.defects import detector_params_from_dict, DetectorParams
+    from ..estimation.params import EstimatorParams, params_from_dict
+    from ..io.yamlio import load_yaml
     from ..paths import config_path
-    if path:
-        params = load_params(path)
-    else:
-        default = config_path('estimator.yaml')
-        params = load_params(default) if default.is_file() else EstimatorParams()
+    if not path and config_path('estimator.yaml').is_file():
+        path = config_path('estimator.yaml')
+    data = dict(load_yaml(path)) if path else {}
+    detector = detector_params_from_dict(data.pop('detector'), source=str(path)) \
+        if data.get('detector') is not None else DetectorParams()
+    if isinstance(data.get('estimator'), dict):
+        data = data['estimator']
+    params = params_from_dict(data, source=str(path)) if path else EstimatorParams()
     if track is not None:
         params = params_from_dict({'track': track}, '--track', base=params)
-    return params
+    return params, detector
 
 
 def _cmd_process(args) -> int:
@@ -60,9 +71,10 @@ def _cmd_process(args) -> int:
     from .progress import Progress
     from ..model.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
-    params = _load_params(args.params, args.track)
+    params, detector = _load_run_params(args.params, args.track)
     summary = process_bag(args.bag, vehicle, args.out, params,
-                          progress=Progress('process', enabled=not args.quiet))
+                          progress=Progress('process', enabled=not args.quiet),
+                          detector_params=detector)
     print(format_process_summary(summary, args.out))
     return 0
 
@@ -78,25 +90,9 @@ def format_process_summary(summary, out_dir) -> str:
              f"{summary['filter']}, band {summary['identifiable_band_m'][0] * 100:.1f} cm to "
              f"{summary['identifiable_band_m'][1]:g} m, odometry scale error "
              f"{summary['odometry_scale_error'] * 100:+.4f} %"]
-    for rail, acc in summary.get('accuracy', {}).items():
-        lines.append(f"{rail} rail vs truth: correlation {acc['correlation']:.3f} "
-                     f"({acc['correlation_outside_defects']:.3f} outside defects), "
-                     f"1/3-octave levels within {acc['max_abs_level_error_db']:.1f} dB "
-                     f"({len(acc['bands_m'])} bands)")
-    if 'defect_accuracy' in summary:
-        d = summary['defect_accuracy']
-        lines.append(f"defects vs truth: {d['matched']}/{d['true_defects']} found, "
-                     f"{d['false_alarms']} false alarms, mean location error "
-                     f"{(d['mean_location_error_m'] or 0) * 100:.1f} cm")
-        for m in d['missed']:
-            why = (f", separability {m['separability']:.1f} (< {d['min_weld_separability']:g}: "
-                   'within the rail\'s own roughness)' if 'separability' in m
-                   and m['separability'] < (d['min_weld_separability'] or 0) else '')
-            if m['kind'] == 'squat' and m['length_m'] <= d['min_squat_length_m']:
-                why = (f", not longer than 2 v/fs = {d['min_squat_length_m'] * 100:.0f} cm "
-                       '(below what the sampling resolves)')
-            lines.append(f"  missed: {m['kind']} at {m['chainage_m']:.1f} m, {m['rail']} rail, "
-                         f"{m['depth_m'] * 1e3:.2f} mm over {m['length_m']:.2f} m{why}")
+    if 'accuracy' in summary or 'defect_accuracy' in summary:
+        from ..evaluation.run import format_evaluation
+        lines += format_evaluation(summary)
     else:
         lines.append(f"defects: {summary['defects_found']} found")
     lines += [f'warning: {w}' for w in summary.get('warnings', [])]
@@ -129,6 +125,22 @@ def _cmd_tune(args) -> int:
 def _cmd_report(args) -> int:
     from .report import write_report
     print(f'wrote {write_report(args.out_dir)}')
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    from pathlib import Path
+    from ..evaluation.run import evaluate_outputs, format_evaluation
+    out_dir, truth_dir = Path(args.out_dir), Path(args.bag) / 'truth'
+    if not truth_dir.is_dir():
+        raise UserError(f'{args.bag}: no truth/ folder (only a simulated bag has one)')
+    result = evaluate_outputs(out_dir, truth_dir, figure=not args.no_figure)
+    print('\n'.join(format_evaluation(result)))
+    if (out_dir / 'report.html').is_file():
+        from .report import write_report
+        write_report(out_dir)
+    print(f'updated {out_dir / "summary.json"}' + ('' if args.no_figure else ', roughness.png')
+          + (', report.html' if (out_dir / 'report.html').is_file() else ''))
     return 0
 
 
@@ -222,6 +234,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('out_dir', help='the output folder of `train-rough process`')
     p.set_defaults(func=_cmd_report)
 
+    p = sub.add_parser('evaluate', help="score a processed run against its simulated bag's "
+                       'truth/ (process does it when the bag has one)')
+    p.add_argument('out_dir', help='the output folder of `train-rough process`')
+    p.add_argument('bag', help='the simulated bag (its truth/ folder)')
+    p.add_argument('--no-figure', action='store_true',
+                   help='do not draw roughness.png again with the truth')
+    p.set_defaults(func=_cmd_evaluate)
+
     p = sub.add_parser('replay', help='publish a bag on its topics with its timing')
     p.add_argument('bag', help='rosbag2 directory')
     p.add_argument('--rate', type=float, default=1.0, help='times real time (default 1)')
@@ -260,6 +280,18 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print('train-rough: interrupted', file=sys.stderr)
         return 130
+
+
+def console_main() -> None:
+    """Run :func:`main` as the console script, then leave without the slow teardown.
+
+    Everything is written and closed by then; tearing down numba, matplotlib and the thread
+    pools took 0.3-0.45 s of a 3 s run. Tests call :func:`main` and keep the normal exit.
+    """
+    status = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 if __name__ == '__main__':

@@ -1,138 +1,218 @@
-"""Figures of a processed run: roughness versus chainage, a zoom, 1/3-octave spectra."""
+"""Figures of a processed run, drawn from what the run holds in memory (no file is re-read).
+
+* :func:`roughness_figure`: per rail the roughness versus chainage as a min/max envelope
+  per pixel (:class:`~train_rough_ros.analysis.overview.ProfileOverview`: however long the
+  run, every peak survives), the defects marked; a row of zooms on the raw bins around the
+  highest-scored defects; the 1/3-octave spectrum. For a simulated run the evaluation passes
+  the truth (:class:`TruthOverlay`) and the figure shows it beside the estimate.
+* :func:`sections_figure`: per rail, section x band, the level above the ISO 3095 limit.
+"""
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict, Optional, Sequence
 
 import matplotlib
 import numpy as np
 
-from ..analysis.defects import Defect, defect_zones
-from ..evaluation.accuracy import evaluation_bands, load_profile_csv, truth_on_grid
-from ..estimation.binning import apply_bandpass, bandpass_taps
-from ..analysis.spectra import format_wavelength, iso3095_level_db, third_octave_levels_db
+from ..analysis.overview import ProfileOverview
+from ..analysis.spectra import format_wavelength, iso3095_level_db
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
 
 COLOURS = {'left': 'C0', 'right': 'C3'}
-MAX_POINTS = 4000
+DPI = 100
+WIDTH_IN = 14.0
+ZOOMS_SHOWN = 6                   # zoom axes in the figure's row (of the overview's zooms)
+MAX_LABELS = 30                   # true defects labelled with their kind; more: lines only
 
 
-def _envelope(x: np.ndarray, y: np.ndarray):
-    """Min/max decimation for the long overview: every peak survives, 2 points per pixel."""
-    if len(x) <= 2 * MAX_POINTS:
-        return x, y
-    n = len(x) // MAX_POINTS
-    m = (len(x) // n) * n
-    xs = x[:m].reshape(-1, n)[:, 0]
-    ys = y[:m].reshape(-1, n)
-    lo, hi = np.nanmin(ys, axis=1), np.nanmax(ys, axis=1)
-    return np.repeat(xs, 2), np.column_stack([lo, hi]).ravel()
+@dataclass
+class TruthOverlay:
+    """A simulated run's truth, for the figure: the band-limited truth on the estimate's grid.
+
+    ``overview`` holds it as the estimate's overview does (with zooms at the same defects);
+    ``defects`` are the true defects (``chainage_m``, ``rail``, ``kind``).
+    """
+
+    overview: ProfileOverview
+    defects: Sequence = field(default_factory=list)
 
 
-def _read_defects(path: Path):
-    if path is None or not path.is_file():
-        return []
-    lines = path.read_text().strip().splitlines()[1:]
-    rows = [line.split(',') for line in lines if line]
-    return [{'chainage_m': float(r[0]), 'rail': r[1], 'kind': r[2]} for r in rows]
+def _rails(overview: ProfileOverview):
+    """List the rails with at least one known bin."""
+    return [rail for rail in overview.rails if np.isfinite(overview.envelope(rail)[1]).any()]
 
 
-def roughness_figure(grid: Dict[str, np.ndarray], path: Path, summary: Dict,
-                     truth_dir: Optional[Path] = None, detected=None) -> Path:
-    """Draw the run's roughness (and the truth where known) and save a PNG at ``path``."""
-    x = grid['chainage_m']
-    rails = [r for r in ('left', 'right') if np.any(np.isfinite(grid[f'{r}_m']))]
+def _fill_envelope(ax, overview: ProfileOverview, rail: str, pixels: int, **style) -> None:
+    edges, lo, hi = overview.envelope(rail, pixels)
+    x = np.repeat(edges, 2)[1:-1]
+    lo, hi = np.repeat(lo, 2) * 1e6, np.repeat(hi, 2) * 1e6
+    known = np.isfinite(lo) & np.isfinite(hi)
+    # An edge of the fill's own colour: a cell of one bin (lo == hi) still shows.
+    ax.fill_between(x, np.where(known, lo, 0.0), np.where(known, hi, 0.0), where=known,
+                    linewidth=0.4, edgecolor=style.get('color'), **style)
+
+
+def _draw_overview(ax, rail: str, overview, defects, summary, truth) -> None:
+    pixels = int(WIDTH_IN * DPI)
+    if truth is not None and rail in truth.overview.rails:
+        _fill_envelope(ax, truth.overview, rail, pixels, color='0.6', alpha=0.7,
+                       label='truth (wheel-contact profile, band-limited)')
+    _fill_envelope(ax, overview, rail, pixels, color=COLOURS.get(rail, 'C2'), alpha=0.8,
+                   label='estimate (min/max per pixel)')
+    true_here = [d for d in (truth.defects if truth else []) if d.rail == rail]
+    for d in true_here:
+        ax.axvline(d.chainage_m, color='k', lw=0.5, ls=':')
+        if len(true_here) <= MAX_LABELS:
+            ax.annotate(d.kind, (d.chainage_m, 0.98), xycoords=('data', 'axes fraction'),
+                        fontsize=7, ha='center', va='top')
+    found = [d for d in defects if d.rail == rail]
+    if found:
+        ax.plot([d.chainage_m for d in found], [-d.depth_m * 1e6 for d in found], 'kv', ms=6,
+                mfc='gold', label=f'detected defect ({len(found)})')
     shortest, longest = summary['identifiable_band_m']
-    truth = None
-    taps = bandpass_taps(float(np.median(np.diff(x))), longest, shortest)
-    if truth_dir is not None and (truth_dir / 'contact_roughness.csv').is_file():
-        truth = load_profile_csv(truth_dir / 'contact_roughness.csv')
-    defects = _read_defects(truth_dir / 'defects.csv' if truth_dir else None)
-    fig, axes = plt.subplots(3, len(rails), figsize=(7 * len(rails), 10), squeeze=False)
-    for col, rail in enumerate(rails):
-        est = grid[f'{rail}_m']
-        ref = apply_bandpass(truth_on_grid(truth, x, rail), taps) if truth else None
-        ax = axes[0, col]
-        with np.errstate(all='ignore'):
-            if ref is not None:
-                ax.plot(*_envelope(x, ref * 1e6), color='0.6', lw=0.6,
-                        label='truth (wheel-contact profile)')
-            ax.plot(*_envelope(x, est * 1e6), color=COLOURS[rail], lw=0.5, label='estimate')
-        rail_defects = [d for d in defects if d['rail'] == rail]
-        for d in rail_defects:
-            ax.axvline(d['chainage_m'], color='k', lw=0.5, ls=':')
-            ax.annotate(d['kind'], (d['chainage_m'], 1), xycoords=('data', 'axes fraction'),
-                        fontsize=7, ha='center', va='bottom')
-        found = [d for d in detected or [] if d['rail'] == rail]
-        if found:
-            ax.plot([d['chainage_m'] for d in found], [-d['depth_m'] * 1e6 for d in found],
-                    'kv', ms=6, mfc='gold', label='detected defect')
-        ax.set_title(f'{rail} rail: roughness, band {format_wavelength(shortest)} to '
-                     f'{longest:g} m', fontsize=10)
-        ax.set_xlabel('chainage (m)')
-        ax.set_ylabel('roughness (um)')
-        ax.legend(fontsize=7, loc='lower right')
-        ax = axes[1, col]
-        centre = rail_defects[0]['chainage_m'] if rail_defects else float(np.nanmedian(x))
-        zoom = (x > centre - 4) & (x < centre + 4)
-        if ref is not None:
-            ax.plot(x[zoom], ref[zoom] * 1e6, color='0.5', lw=1.0, label='truth')
-        ax.plot(x[zoom], est[zoom] * 1e6, color=COLOURS[rail], lw=1.0, label='estimate')
-        ax.set_title(f'zoom around {centre:.1f} m', fontsize=10)
-        ax.set_xlabel('chainage (m)')
-        ax.set_ylabel('roughness (um)')
-        ax.legend(fontsize=7)
-        ax = axes[2, col]
-        bands = evaluation_bands(shortest)
-        ok = np.isfinite(est) & (np.isfinite(ref) if ref is not None else True)
-        dx = float(np.median(np.diff(x)))
-        positions = np.arange(len(bands))
-        # The random roughness's spectrum, with the detected defects bridged (EN 15610).
-        bridge = defect_zones(x, [Defect(**d) for d in detected or []])[ok]
-        ax.plot(positions, third_octave_levels_db(np.where(bridge, 0, est[ok]), dx, bands), 'o-',
-                color=COLOURS[rail], label='estimate')
-        if ref is not None:
-            ax.plot(positions, third_octave_levels_db(np.where(bridge, 0, ref[ok]), dx, bands),
-                    's--', color='0.4', label='truth')
+    ax.set_title(f'{rail} rail: roughness, band {format_wavelength(shortest)} to '
+                 f'{longest:g} m', fontsize=10)
+    ax.set_xlabel('chainage (m)')
+    ax.set_ylabel('roughness (um)')
+    ax.legend(fontsize=7, loc='lower right')
+
+
+def _truth_zoom(truth, zoom):
+    if truth is None:
+        return None
+    for candidate in truth.overview.zooms:
+        if candidate.defect.rail == zoom.defect.rail and \
+                abs(candidate.defect.chainage_m - zoom.defect.chainage_m) < 1e-6:
+            return candidate
+    return None
+
+
+def _draw_zooms(axes, overview: ProfileOverview, truth) -> None:
+    zooms = sorted(overview.zooms[:len(axes)], key=lambda z: z.defect.chainage_m)
+    for ax, zoom in zip(axes, zooms):
+        d = zoom.defect
+        reference = _truth_zoom(truth, zoom)
+        # Distance from the defect: readable ticks however far along the run it lies.
+        if reference is not None:
+            ax.plot(reference.chainage_m - d.chainage_m, reference.roughness_m * 1e6,
+                    color='0.5', lw=1.0, label='truth')
+        ax.plot(zoom.chainage_m - d.chainage_m, zoom.roughness_m * 1e6,
+                color=COLOURS.get(d.rail, 'C2'), lw=1.0, label='estimate')
+        ax.axvline(0.0, color='k', lw=0.5, ls=':')
+        ax.set_title(f'{d.rail} {d.kind} at {d.chainage_m:.1f} m\n'
+                     f'{d.depth_m * 1e3:.2f} mm, score {d.score:.2f}', fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel('from the defect (m)', fontsize=8)
+    for ax in axes[len(zooms):]:
+        ax.axis('off')
+    if not zooms:
+        axes[0].text(0.0, 0.5, 'no defect detected', fontsize=10, transform=axes[0].transAxes)
+    else:
+        axes[0].set_ylabel('roughness (um)', fontsize=8)
+        axes[0].legend(fontsize=7)
+
+
+def _mean_level_db(levels: np.ndarray) -> np.ndarray:
+    """Energy mean over the sections with levels, per band (dB)."""
+    known = np.all(np.isfinite(levels), axis=1) if levels.size else np.zeros(0, bool)
+    if not known.any():
+        return np.full(levels.shape[1] if levels.ndim == 2 else 0, np.nan)
+    return 10 * np.log10(np.mean(10 ** (levels[known] / 10), axis=0))
+
+
+def _draw_spectrum(ax, rail: str, summary: Dict, sections: Sequence) -> None:
+    accuracy = summary.get('accuracy', {}).get(rail)
+    if accuracy:
+        bands = np.array(accuracy['bands_m'])
+        estimate, reference = accuracy['level_estimate_db'], accuracy['level_truth_db']
+        title = (f"1/3-octave level, defects bridged: corr {accuracy['correlation']:.3f}, "
+                 f"max |dL| {accuracy['max_abs_level_error_db']:.1f} dB")
+    else:
+        mine = [s for s in sections if s.rail == rail]
+        bands = mine[0].bands_m if mine else np.zeros(0)
+        estimate = _mean_level_db(mine[0].table()[1]) if mine else None
+        reference = None
+        title = '1/3-octave level, energy mean of the sections, defects bridged'
+    positions = np.arange(len(bands))
+    if estimate is not None and len(bands):
+        ax.plot(positions, estimate, 'o-', color=COLOURS.get(rail, 'C2'), label='estimate')
+    if reference is not None:
+        ax.plot(positions, reference, 's--', color='0.4', label='truth')
+    if len(bands):
         ax.plot(positions, iso3095_level_db(bands), 'k:', label='ISO 3095 limit')
         ax.set_xticks(positions)
         ax.set_xticklabels([format_wavelength(b) for b in bands], rotation=60, fontsize=7)
-        ax.set_xlabel('wavelength (1/3 octave)')
-        ax.set_ylabel('level (dB re 1 um)')
-        ax.grid(alpha=0.3)
-        accuracy = summary.get('accuracy', {}).get(rail)
-        title = '1/3-octave level, defects bridged'
-        if accuracy:
-            title += (f": corr {accuracy['correlation']:.3f}, max |dL| "
-                      f"{accuracy['max_abs_level_error_db']:.1f} dB")
-        ax.set_title(title, fontsize=10)
         ax.legend(fontsize=7)
-    fig.suptitle(f"{summary.get('vehicle', '')}: {summary.get('bag', '')}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    ax.set_xlabel('wavelength (1/3 octave)')
+    ax.set_ylabel('level (dB re 1 um)')
+    ax.grid(alpha=0.3)
+    ax.set_title(f'{rail} rail: {title}', fontsize=9)
+
+
+def roughness_figure(overview: ProfileOverview, defects: Sequence, summary: Dict, path,
+                     truth: Optional[TruthOverlay] = None,
+                     sections: Sequence = ()) -> Path:
+    """Draw the run's roughness (overview, zooms, spectrum) and save a PNG at ``path``.
+
+    ``defects``: the detections; ``summary``: the run's summary (band, titles, and the
+    accuracy where evaluated); ``sections``: the rails'
+    :class:`~train_rough_ros.analysis.sections.SectionLevels`, whose mean level is the
+    spectrum shown when there is no accuracy.
+    """
+    rails = _rails(overview)
+    height_in = 2.8 * len(rails) + 6.4
+    fig = plt.figure(figsize=(WIDTH_IN, height_in))
+    grid = fig.add_gridspec(len(rails) + 2, max(ZOOMS_SHOWN, 2 * len(rails)),
+                            height_ratios=[2.8] * len(rails) + [2.8, 3.6])
+    for row, rail in enumerate(rails):
+        _draw_overview(fig.add_subplot(grid[row, :]), rail, overview, defects, summary, truth)
+    _draw_zooms([fig.add_subplot(grid[len(rails), k]) for k in range(ZOOMS_SHOWN)],
+                overview, truth)
+    span = grid.ncols // max(1, len(rails))
+    for col, rail in enumerate(rails):
+        _draw_spectrum(fig.add_subplot(grid[len(rails) + 1, col * span:(col + 1) * span]),
+                       rail, summary, sections)
+    fig.suptitle(f"{summary.get('vehicle', '')}: {summary.get('bag', '')}", fontsize=10,
+                 y=1 - 0.1 / height_in, va='top')
+    # Fixed margins (in inches): a layout engine would cost as much as the drawing.
+    fig.subplots_adjust(left=0.06, right=0.985, top=1 - 0.7 / height_in,
+                        bottom=0.8 / height_in, hspace=0.55, wspace=0.32)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
-    return path
+    return Path(path)
 
 
-def sections_figure(starts: Dict, levels: Dict, bands: np.ndarray, path: Path) -> Path:
-    """Heat map, section x band, of the level above the ISO 3095 limit (dB), per rail."""
-    rails = sorted(levels)
-    limit = iso3095_level_db(bands)
-    fig, axes = plt.subplots(len(rails), 1, figsize=(10, 2.2 + 2.2 * len(rails)), squeeze=False)
-    for ax, rail in zip(axes[:, 0], rails):
-        excess = (levels[rail] - limit[None, :]).T
+def sections_figure(sections: Sequence, path) -> Path:
+    """Heat map, section x band, of the level above the ISO 3095 limit (dB), per rail.
+
+    ``sections``: the rails' :class:`~train_rough_ros.analysis.sections.SectionLevels`.
+    """
+    sections = sorted(sections, key=lambda s: s.rail)
+    fig, axes = plt.subplots(max(1, len(sections)), 1,
+                             figsize=(10, 2.2 + 2.2 * max(1, len(sections))), squeeze=False)
+    for ax, accumulator in zip(axes[:, 0], sections):
+        starts, levels = accumulator.table()
+        bands = accumulator.bands_m
+        if not len(starts):
+            ax.text(0.5, 0.5, f'{accumulator.rail} rail: no complete section', ha='center',
+                    transform=ax.transAxes)
+            ax.axis('off')
+            continue
+        excess = (levels - iso3095_level_db(bands)[None, :]).T
         image = ax.imshow(excess, aspect='auto', origin='lower', cmap='RdYlGn_r', vmin=-15,
-                          vmax=15, extent=(starts[rail][0], starts[rail][-1] + (
-                              starts[rail][1] - starts[rail][0] if len(starts[rail]) > 1 else 100),
-                              -0.5, len(bands) - 0.5))
+                          vmax=15, interpolation='nearest',
+                          extent=(starts[0], starts[-1] + accumulator.section_m,
+                                  -0.5, len(bands) - 0.5))
         ax.set_yticks(range(len(bands)))
         ax.set_yticklabels([format_wavelength(b) for b in bands], fontsize=7)
         ax.set_ylabel('wavelength')
-        ax.set_title(f'{rail} rail: 1/3-octave level minus the ISO 3095 limit per section '
-                     '(red: rougher than the limit)', fontsize=10)
+        ax.set_title(f'{accumulator.rail} rail: 1/3-octave level minus the ISO 3095 limit per '
+                     'section (red: rougher than the limit)', fontsize=10)
         fig.colorbar(image, ax=ax, label='dB')
     axes[-1, 0].set_xlabel('chainage (m)')
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
-    return path
+    return Path(path)

@@ -3,6 +3,8 @@
 ``train-rough report OUT_DIR`` (also written by ``process``) reads ``summary.json``,
 ``defects.csv``, ``sections.csv`` and the PNG figures of ``OUT_DIR`` and writes
 ``OUT_DIR/report.html`` with the figures embedded (base64), so the file can be mailed on.
+The tables show their first ``MAX_TABLE_ROWS`` rows (the CSV files hold them all), so the
+page stays a few MB however long the run.
 """
 import base64
 import html
@@ -10,6 +12,10 @@ import json
 from pathlib import Path
 
 from ..errors import UserError
+from ..io.csvio import read_rows
+
+MAX_TABLE_ROWS = 200
+DEFECT_NUMBERS = ('chainage_m', 'depth_m', 'length_m', 'score')
 
 _STYLE = """
 body { font-family: sans-serif; margin: 2em; max-width: 1300px; color: #222; }
@@ -41,11 +47,48 @@ def _image(path: Path, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
 
-def _csv(path: Path):
-    if not path.is_file():
-        return [], []
-    lines = [line.split(',') for line in path.read_text().strip().splitlines()]
-    return lines[0], lines[1:]
+def _more(rows, shown: int, name: str) -> str:
+    """Return the note under a table cut at ``shown`` rows."""
+    more = len(rows) - shown
+    return (f'<p class="more">{more} more in {html.escape(name)} (the first {shown} are '
+            'shown).</p>' if more > 0 else '')
+
+
+def _defects_part(out_dir: Path, summary) -> str:
+    path = out_dir / 'defects.csv'
+    rows = read_rows(path, required=('rail', 'kind'), numeric=DEFECT_NUMBERS) \
+        if path.is_file() else []
+    part = f'<h2>Isolated defects ({len(rows)})</h2>'
+    if not rows:
+        return part + '<p id="defects">No isolated defect detected.</p>'
+    severe_depth = summary.get('detector', {}).get('severe_depth_m', 0.5e-3)
+    shown = rows[:MAX_TABLE_ROWS]
+    cells = [[f"{r['chainage_m']:.2f}", r['rail'], r['kind'], f"{r['depth_m'] * 1e3:.3f}",
+              f"{r['length_m']:.2f}", f"{r['score']:.2f}"] for r in shown]
+    part += _table(['chainage (m)', 'rail', 'kind', 'depth (mm)', 'length (m)', 'score'],
+                   cells, table_id='defects',
+                   row_class=lambda i: 'severe' if shown[i]['depth_m'] >= severe_depth else '')
+    part += _more(rows, len(shown), 'defects.csv')
+    if any(r['kind'] == 'squat' for r in rows):
+        # The wheel flies over a squat: what the estimate holds is much shallower.
+        part += ('<p>A squat\'s depth is what the band-limited estimate shows where the '
+                 'wheel flew over it, several times less than the true depth (measured '
+                 'on simulated squats: 0.1-0.3 mm for 0.5-1.4 mm); its presence and '
+                 'score are what count.</p>')
+    return part
+
+
+def _sections_part(out_dir: Path) -> str:
+    part = ('<h2>Section spectra (EN 15610 style)</h2>' +
+            _image(out_dir / 'sections.png', 'section spectra heat map'))
+    path = out_dir / 'sections.csv'
+    rows = read_rows(path) if path.is_file() else []
+    if rows:
+        header = list(rows[0])
+        shown = rows[:MAX_TABLE_ROWS]
+        part += _table(header, [[r[h] for h in header] for r in shown], table_id='sections')
+        part += _more(rows, len(shown), 'sections.csv')
+    return part
 
 
 def write_report(out_dir) -> Path:
@@ -54,9 +97,29 @@ def write_report(out_dir) -> Path:
     summary_path = out_dir / 'summary.json'
     if not summary_path.is_file():
         raise UserError(f'{out_dir}: no summary.json (run `train-rough process` first)')
-    summary = json.loads(summary_path.read_text())
+    try:
+        summary = json.loads(summary_path.read_text(encoding='utf-8'))
+    except ValueError as exc:
+        raise UserError(f'{summary_path}: not valid JSON ({exc})') from None
     parts = [f'<h1>Rail roughness report</h1><p>{html.escape(summary.get("vehicle", ""))} '
              f'&mdash; bag <code>{html.escape(summary.get("bag", ""))}</code></p>']
+    facts = _facts(summary)
+    parts.append('<h2>Summary</h2>' + _table(
+        ['item', 'value'], facts, table_id='summary',
+        row_class=lambda i: 'severe' if facts[i][0] == 'warning' else ''))
+    parts.append('<h2>Roughness versus chainage</h2>' +
+                 _image(out_dir / 'roughness.png', 'roughness versus chainage'))
+    parts.append(_defects_part(out_dir, summary))
+    parts.append(_sections_part(out_dir))
+    page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Rail roughness '
+            f'report</title><style>{_STYLE}</style></head><body>{"".join(parts)}</body></html>')
+    path = out_dir / 'report.html'
+    path.write_text(page, encoding='utf-8')
+    return path
+
+
+def _facts(summary) -> list:
+    """List the summary table's (item, value) rows."""
     band = summary.get('identifiable_band_m', [0, 0])
     facts = [
         ('data', f"{summary.get('duration_s', 0):.1f} s, {summary.get('samples', 0)} samples "
@@ -81,36 +144,4 @@ def write_report(out_dir) -> Path:
         d = summary['defect_accuracy']
         facts.append(('defects vs truth', f"{d['matched']}/{d['true_defects']} found, "
                                           f"{d['false_alarms']} false alarms"))
-    parts.append('<h2>Summary</h2>' + _table(
-        ['item', 'value'], facts, table_id='summary',
-        row_class=lambda i: 'severe' if facts[i][0] == 'warning' else ''))
-    parts.append('<h2>Roughness versus chainage</h2>' +
-                 _image(out_dir / 'roughness.png', 'roughness versus chainage'))
-    header, rows = _csv(out_dir / 'defects.csv')
-    parts.append(f'<h2>Isolated defects ({len(rows)})</h2>')
-    if rows:
-        severe_depth = summary.get('detector', {}).get('severe_depth_m', 0.5e-3)
-        shown = [[f'{float(r[0]):.2f}', r[1], r[2], f'{float(r[3]) * 1e3:.3f}',
-                  f'{float(r[4]):.2f}', f'{float(r[5]):.2f}'] for r in rows]
-        parts.append(_table(['chainage (m)', 'rail', 'kind', 'depth (mm)', 'length (m)',
-                             'score'], shown, table_id='defects',
-                            row_class=lambda i: 'severe' if float(rows[i][3]) >= severe_depth
-                            else ''))
-        if any(r[2] == 'squat' for r in rows):
-            # The wheel flies over a squat: what the estimate holds is much shallower.
-            parts.append('<p>A squat\'s depth is what the band-limited estimate shows where the '
-                         'wheel flew over it, several times less than the true depth (measured '
-                         'on simulated squats: 0.1-0.3 mm for 0.5-1.4 mm); its presence and '
-                         'score are what count.</p>')
-    else:
-        parts.append('<p id="defects">No isolated defect detected.</p>')
-    parts.append('<h2>Section spectra (EN 15610 style)</h2>' +
-                 _image(out_dir / 'sections.png', 'section spectra heat map'))
-    header, rows = _csv(out_dir / 'sections.csv')
-    if rows:
-        parts.append(_table(header, rows, table_id='sections'))
-    page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Rail roughness '
-            f'report</title><style>{_STYLE}</style></head><body>{"".join(parts)}</body></html>')
-    path = out_dir / 'report.html'
-    path.write_text(page, encoding='utf-8')
-    return path
+    return facts

@@ -4,8 +4,9 @@ For each ``Q_p`` on a log grid the steady-state DKF runs over the bag's samples;
 plots the residual norm ``||y - C x - D p||`` (how well the data are explained) against the
 roughness norm ``||r||`` of the band-passed estimate (how large the solution is). Small
 ``Q_p`` over-smooths (large residual), large ``Q_p`` fits noise (large roughness). Here the
-band-limiting removes the noise the filter fits at large ``Q_p`` (it lies above 0.32 fs), so
-past the corner the curve is flat: the roughness has converged. The corner (largest
+band-limiting removes the noise the filter fits at large ``Q_p`` (it lies above
+``BAND_FRACTION_OF_FS`` = 0.32 fs, where the model ends), so past the corner the curve is
+flat: the roughness has converged. The corner (largest
 curvature in log-log coordinates) is reported; the proposal is the smallest ``Q_p`` whose
 roughness norm is within 1 % of the plateau, i.e. just past the corner.
 """
@@ -16,11 +17,15 @@ from typing import Callable, Dict, Optional
 import numpy as np
 from scipy import signal
 
+from ..errors import UserError
 from ..estimation.estimator import RoughnessEstimator
+from ..estimation.frontend import FrontEnd
 from ..estimation.params import EstimatorParams
 from ..estimation.preprocess import BiasRemover
-from .process import load_inputs
+from ..io.bag import imu_topic
+from ..model.discretize import BAND_FRACTION_OF_FS
 from ..model.vehicle import Vehicle
+from .process import open_recording
 
 
 def l_curve(bag_dir, vehicle: Vehicle, params: EstimatorParams, q_p_values=None,
@@ -28,14 +33,11 @@ def l_curve(bag_dir, vehicle: Vehicle, params: EstimatorParams, q_p_values=None,
             progress: Optional[Callable[[float], None]] = None) -> Dict:
     """Residual and roughness norms over ``q_p_values``; returns them and the corner."""
     q_p_values = np.geomspace(1e-15, 1e-8, 15) if q_p_values is None else np.asarray(q_p_values)
-    instants, table, bag, _ = load_inputs(bag_dir, vehicle, params.stamp_tolerance_s)
-    complete = np.all(np.isfinite(table), axis=1)
-    table = table[complete][:max_samples]
-    fs_hz = 1e9 / float(np.median(np.diff(instants)))
+    t_s, table, speed = _complete_samples(Path(bag_dir), vehicle, params, max_samples)
+    fs_hz = 1.0 / float(np.median(np.diff(t_s)))
     y = BiasRemover(table.shape[1], params.bias_time_constant_s, fs_hz).apply(table)
     skip = int(2 * fs_hz)           # start-up of bias removal and filter
-    speed = float(np.percentile(bag.odom.speed_mps, 50)) if bag.odom is not None else 20.0
-    band = [max(speed / params.longest_wavelength_m, 0.5), min(0.32 * fs_hz, 0.45 * fs_hz)]
+    band = [max(speed / params.longest_wavelength_m, 0.5), BAND_FRACTION_OF_FS * fs_hz]
     sos = signal.butter(4, band, 'bandpass', fs=fs_hz, output='sos')
     residual, roughness = [], []
     for i, q_p in enumerate(q_p_values):
@@ -57,6 +59,44 @@ def l_curve(bag_dir, vehicle: Vehicle, params: EstimatorParams, q_p_values=None,
             'roughness_rms_m': roughness, 'curvature': [float(c) for c in curvature],
             'corner_q_p_m2': float(q_p_values[corner]), 'corner_index': corner,
             'proposed_q_p_m2': float(q_p_values[proposal]), 'proposed_index': proposal}
+
+
+def _complete_samples(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams,
+                      max_samples: int):
+    """Read the first ``max_samples`` complete instants through the streaming front end.
+
+    Returns their times (s), readings (n, n_sensors) and the median odometry speed (m/s,
+    20 if the recording has none so far); reading stops once enough are in.
+    """
+    stream = open_recording(bag_dir, vehicle)
+    topics = [imu_topic(s.name) for s in vehicle.sensors]
+    front = FrontEnd(len(topics), params.stamp_tolerance_s)
+    times, tables, speeds, count = [], [], [], 0
+    for batch in stream.batches():
+        for i, topic in enumerate(topics):
+            block = batch.imu.get(topic)
+            if block is not None and len(block.stamp_ns):
+                front.add_imu(i, block.stamp_ns, block.accel_z_mps2)
+        if batch.odom is not None and len(batch.odom.stamp_ns):
+            front.add_odometry(batch.odom.stamp_ns, batch.odom.distance_m, batch.odom.speed_mps)
+            speeds.append(np.asarray(batch.odom.speed_mps, dtype=float))
+        count += _keep_complete(front.take(), times, tables)
+        if count >= max_samples:
+            break
+    else:
+        _keep_complete(front.take(flush=True), times, tables)
+    if sum(len(t) for t in times) < 2:
+        raise UserError(f'{bag_dir}: too few complete sample instants for the L-curve')
+    speed = float(np.median(np.concatenate(speeds))) if speeds else 20.0
+    return (np.concatenate(times)[:max_samples], np.vstack(tables)[:max_samples], speed)
+
+
+def _keep_complete(taken, times: list, tables: list) -> int:
+    """Append the instants every sensor has a sample of; return how many."""
+    complete = np.all(np.isfinite(taken.accel_mps2), axis=1)
+    times.append(taken.t_s[complete])
+    tables.append(taken.accel_mps2[complete])
+    return int(complete.sum())
 
 
 def _curvature(x: np.ndarray, y: np.ndarray) -> np.ndarray:

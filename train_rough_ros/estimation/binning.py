@@ -12,10 +12,21 @@
    length, is compensated exactly, and every output bin depends only on the raw bins within
    half a filter length, so chunked (live) and one-shot (offline) processing agree.
 """
+from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy import signal
+
+from .dsp import fft_convolve, firwin_bandpass
+from ..model.vehicle import rail_of_wheel
+
+
+@dataclass
+class Bins:
+    """Finished bins of one rail: chainage (m) and band-limited roughness (m)."""
+
+    chainage_m: np.ndarray
+    roughness_m: np.ndarray
 
 
 def bandpass_taps(bin_m: float, longest_m: float, shortest_m: float,
@@ -25,8 +36,7 @@ def bandpass_taps(bin_m: float, longest_m: float, shortest_m: float,
         raise ValueError('need 2 * bin_m < shortest_m < longest_m')
     length_m = length_m or 3.0 * longest_m
     n = int(round(length_m / bin_m)) | 1
-    return signal.firwin(n, [1.0 / longest_m, 1.0 / shortest_m], pass_zero=False,
-                         window=('kaiser', 6.0), fs=1.0 / bin_m, scale=False)
+    return firwin_bandpass(n, 1.0 / longest_m, 1.0 / shortest_m, 1.0 / bin_m, beta=6.0)
 
 
 def apply_bandpass(profile_m: np.ndarray, taps: np.ndarray) -> np.ndarray:
@@ -38,8 +48,7 @@ def apply_bandpass(profile_m: np.ndarray, taps: np.ndarray) -> np.ndarray:
     valid = np.isfinite(profile_m)
     pad = np.zeros(profile_m.shape[:-1] + (half,))
     padded = np.concatenate([pad, np.where(valid, profile_m, 0.0), pad], axis=-1)
-    out = signal.fftconvolve(padded, np.reshape(taps, (1,) * (padded.ndim - 1) + (-1,)),
-                             mode='valid', axes=-1)
+    out = fft_convolve(padded, taps, mode='valid')
     return np.where(valid, out, np.nan)
 
 
@@ -71,9 +80,13 @@ class WheelGrid:
             return first, np.zeros(0)
         grid = self.origin_m + self.bin_m * np.arange(first, last + 1)
         values = np.interp(grid, x_m, r_m)
-        right = np.searchsorted(x_m, grid, side='left')
-        span = x_m[np.minimum(right, len(x_m) - 1)] - x_m[np.maximum(right - 1, 0)]
-        values[span > self.max_gap_m] = np.nan
+        # Bins strictly inside a sample interval longer than max_gap_m are not known (rare:
+        # a wheel left out for a while); finding them this way costs nothing when there are none.
+        wide = np.flatnonzero(np.diff(x_m) > self.max_gap_m)
+        starts = np.searchsorted(grid, x_m[wide], side='right')
+        stops = np.searchsorted(grid, x_m[wide + 1], side='left')
+        for a, b in zip(starts, stops):
+            values[a:b] = np.nan
         return first, values
 
     def break_gap(self) -> None:
@@ -144,7 +157,7 @@ class RailFuser:
         raw = self._raw(lo, min(hi, self.raw_final))
         raw = np.concatenate([raw, np.zeros(hi - lo - len(raw))])
         valid = np.isfinite(raw)
-        filtered = signal.oaconvolve(np.where(valid, raw, 0.0), self.taps, mode='valid')
+        filtered = fft_convolve(np.where(valid, raw, 0.0), self.taps, mode='valid')
         filtered[~valid[self.half:len(raw) - self.half]] = np.nan
         index = np.arange(self.out_next, last_out)
         self.out_next = last_out
@@ -173,5 +186,78 @@ def rails_of_wheels(wheels: Sequence[int]) -> Dict[str, List[int]]:
     """Group input wheel indices (0..7, w1 left, w1 right, ...) by rail."""
     rails = {'left': [], 'right': []}
     for w in wheels:
-        rails['left' if w % 2 == 0 else 'right'].append(w)
+        rails[rail_of_wheel(w)].append(w)
     return {rail: ws for rail, ws in rails.items() if ws}
+
+
+def runs_of(mask: np.ndarray):
+    """(start, stop) of the runs of True in ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
+
+
+class ChainageBinner:
+    """Steps 1-3 above for all wheels: samples at chainage in, fused band-limited bins out.
+
+    ``add`` takes the samples of all input wheels at the reference chainage ``x`` (each wheel
+    sits at ``x + offsets_m[w]``); ``advance`` returns, per rail, the bins that every wheel of
+    the rail has passed (the trailing wheel decides), band-passed as soon as the filter's
+    half length behind; ``flush`` ends the profile. The same binner serves the live pass and
+    the offline refinement, so both bin alike.
+    """
+
+    def __init__(self, wheels: Sequence[int], offsets_m: Dict[int, float],
+                 weights: Dict[int, float], bin_m: float, origin_m: float, max_gap_m: float,
+                 taps: np.ndarray):
+        self.wheels, self.offsets_m = list(wheels), offsets_m
+        self.bin_m, self.origin_m = bin_m, origin_m
+        self.rails = rails_of_wheels(self.wheels)
+        self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
+        self.fusers = {rail: RailFuser(ws, weights, bin_m, origin_m, taps)
+                       for rail, ws in self.rails.items()}
+
+    def add(self, x_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray) -> None:
+        """Add samples: reference chainage (n,), inputs (n, wheels), moving mask (n,)."""
+        for i, w in enumerate(self.wheels):
+            fuser = self.fusers[rail_of_wheel(w)]
+            for a, b in runs_of(moving):
+                first, values = self.grids[w].add(x_m[a:b] + self.offsets_m[w], r_m[a:b, i])
+                fuser.add(w, first, values)
+
+    def advance(self, latest_x_m: float) -> Dict[str, Bins]:
+        """Return the bins final once the reference point has reached ``latest_x_m``."""
+        out = {}
+        for rail, fuser in self.fusers.items():
+            trailing = latest_x_m + min(self.offsets_m[w] for w in self.rails[rail])
+            final_bin = int(np.floor((trailing - self.origin_m) / self.bin_m)) - 1
+            x, values = fuser.advance(final_bin)
+            if len(x):
+                out[rail] = Bins(x, values)
+        return out
+
+    def flush(self) -> Dict[str, Bins]:
+        """End of the data: every bin written is final; return what was still held."""
+        out = {}
+        for rail, fuser in self.fusers.items():
+            final = fuser.end if fuser.end is not None else 0
+            x, values = fuser.advance(final, flush=True)
+            if len(x):
+                out[rail] = Bins(x, values)
+        return out
+
+    def break_gap(self) -> None:
+        """Do not interpolate any wheel across what comes next (a filter restart)."""
+        for grid in self.grids.values():
+            grid.break_gap()
+
+
+def merge_bins(a: Dict[str, Bins], b: Dict[str, Bins]) -> Dict[str, Bins]:
+    """Concatenate two sets of bins per rail (``b`` after ``a``)."""
+    out = dict(a)
+    for rail, bins in b.items():
+        if rail in out:
+            out[rail] = Bins(np.concatenate([out[rail].chainage_m, bins.chainage_m]),
+                             np.concatenate([out[rail].roughness_m, bins.roughness_m]))
+        else:
+            out[rail] = bins
+    return out

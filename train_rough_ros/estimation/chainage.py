@@ -16,6 +16,8 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from .binning import apply_bandpass, runs_of, WheelGrid
+
 
 class OdometryBuffer:
     """Odometry samples received so far; distance interpolated at sample stamps."""
@@ -82,7 +84,6 @@ class ScaleCalibrator:
         self.max_lag = int(np.ceil(max_scale_error * span / dx_m)) + 2
         self.sums = {pair: np.zeros(2 * self.max_lag + 1) for pair in self.pairs}
         self.scale_error: Optional[float] = None
-        self.pair_estimates: Dict[Tuple[int, int], float] = {}
 
     def update(self, profiles: Dict[int, np.ndarray]) -> Optional[float]:
         """Add one window (same grid for all wheels) and re-estimate ``s``."""
@@ -116,9 +117,109 @@ class ScaleCalibrator:
             shift = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2) if (y0 - 2 * y1 + y2) != 0 else 0.0
             tau_m = (peak - self.max_lag + shift) * self.dx
             spacing = self.offsets[k] - self.offsets[j]
-            self.pair_estimates[(j, k)] = tau_m / spacing
             numerator += tau_m * spacing
             denominator += spacing ** 2
         if denominator > 0:
             self.scale_error = numerator / denominator
         return self.scale_error
+
+
+class ScaleStage:
+    """The calibration pass: per-wheel profiles at uncorrected chainage, windows, estimate.
+
+    Windows are fixed in chainage: ``[x_k, x_k + window_m)`` with ``x_k = start_m + k
+    window_m``, each used once the trailing wheel has passed its end, and only its own bins
+    (the band-pass sees zeros beyond it), so the estimate after each window does not depend on
+    how the samples were chunked. :meth:`crossing` tells the estimator at which sample the
+    next window completes, so that the new scale applies from the same sample whatever the
+    chunking.
+    """
+
+    def __init__(self, wheels, offsets_m: Dict[int, float], rails: Dict[int, str],
+                 bin_m: float, origin_m: float, max_gap_m: float, taps: np.ndarray,
+                 window_m: float, start_m: float):
+        self.wheels, self.offsets_m = list(wheels), offsets_m
+        self.bin_m, self.origin_m, self.taps, self.window_m = bin_m, origin_m, taps, window_m
+        self.calibrator = ScaleCalibrator(offsets_m, rails, bin_m)
+        self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
+        self.store = {w: GrowingGrid() for w in self.wheels}
+        self.trailing_offset_m = min(offsets_m.values())
+        self.window_start_m = start_m
+
+    @property
+    def active(self) -> bool:
+        """Tell whether there is a pair of wheels on one rail to calibrate with."""
+        return bool(self.calibrator.pairs)
+
+    def crossing(self, x_raw_m: np.ndarray) -> Optional[int]:
+        """Index of the first sample whose trailing wheel reaches the next window's end."""
+        end = self.window_start_m + self.window_m
+        hit = np.flatnonzero(x_raw_m + self.trailing_offset_m >= end)
+        return int(hit[0]) if len(hit) else None
+
+    def add(self, x_raw_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray) -> None:
+        """Add samples at uncorrected reference chainage (n,), inputs (n, wheels)."""
+        for i, w in enumerate(self.wheels):
+            for a, b in runs_of(moving):
+                first, values = self.grids[w].add(x_raw_m[a:b] + self.offsets_m[w],
+                                                  r_m[a:b, i])
+                self.store[w].put(first, values)
+
+    def calibrate(self) -> Optional[float]:
+        """Use the window that just completed; returns the scale estimate (None: none yet)."""
+        lo = int(np.floor((self.window_start_m - self.origin_m) / self.bin_m))
+        hi = int(np.floor((self.window_start_m + self.window_m - self.origin_m) / self.bin_m))
+        margin = len(self.taps) // 2
+        segments = np.array([self.store[w].get(lo - margin, hi) for w in self.wheels])
+        segments = np.concatenate([segments, np.zeros((len(self.wheels), margin))], axis=1)
+        filtered = apply_bandpass(segments, self.taps)[:, margin:-margin]   # all in one go
+        estimate = self.calibrator.update(dict(zip(self.wheels, filtered)))
+        self.window_start_m += self.window_m
+        for grid in self.store.values():
+            grid.drop_before(hi - margin)
+        return estimate
+
+    def break_gap(self) -> None:
+        """Do not interpolate across a filter restart."""
+        for grid in self.grids.values():
+            grid.break_gap()
+
+
+class GrowingGrid:
+    """A NaN-initialised array over bin indices that grows forward and forgets the past."""
+
+    def __init__(self):
+        self.base: Optional[int] = None
+        self.values = np.zeros(0)
+
+    def put(self, first: int, values: np.ndarray) -> None:
+        """Write ``values`` at bins ``first, first + 1, ...``."""
+        if not len(values):
+            return
+        if self.base is None:
+            self.base = first
+        stop = first + len(values) - self.base
+        if stop > len(self.values):
+            self.values = np.concatenate([self.values, np.full(stop - len(self.values),
+                                                               np.nan)])
+        start = first - self.base
+        if start < 0:
+            values, start = values[-start:], 0
+        self.values[start:start + len(values)] = values
+
+    def get(self, lo: int, hi: int) -> np.ndarray:
+        """Values of bins ``lo .. hi - 1`` (NaN where never written)."""
+        out = np.full(hi - lo, np.nan)
+        if self.base is None:
+            return out
+        a, b = max(lo, self.base), min(hi, self.base + len(self.values))
+        if b > a:
+            out[a - lo:b - lo] = self.values[a - self.base:b - self.base]
+        return out
+
+    def drop_before(self, index: int) -> None:
+        """Forget bins below ``index``."""
+        if self.base is not None and index > self.base:
+            cut = min(index - self.base, len(self.values))
+            self.values = self.values[cut:]
+            self.base += cut

@@ -186,12 +186,6 @@ class SteadyStateDKF:
         self._count = 0                                   # samples filtered so far
         self._blank_until = np.full(n_out, -1, dtype=np.int64)   # absolute sample index
 
-    def reset(self) -> None:
-        """Forget the state (after a gap in the data)."""
-        self.z[:] = 0.0
-        self._last[:] = np.nan
-        self._missing_run[:] = 0
-
     def run(self, Y: np.ndarray, blank: bool = True) -> np.ndarray:
         """Filter ``Y`` (n_samples, n_out), NaN where missing; returns the inputs (n, n_in).
 

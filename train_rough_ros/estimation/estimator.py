@@ -1,36 +1,35 @@
-"""The streaming roughness estimator: samples in, finished roughness bins out.
+"""The streaming roughness estimator: sample instants in, finished roughness bins out.
 
 One object serves offline processing, the live node and the benchmarks: push odometry and
-axle-box samples in any chunking, get back the bins of fused roughness that became final.
+axle-box instants (from :mod:`.frontend`) in any chunking, get back the bins of fused
+roughness that became final. The bins do not depend on the chunking (to float rounding):
+every stage is a recursion or a finite window, and the odometry scale changes only at fixed
+chainages (every ``calibration_window_m`` passed by the trailing wheel).
 
     Imu rows ──► bias removal ──► DKF (Tustin model) ──► r_j(t) per wheel
     Odometry ──► chainage x_j(t) = x0 + d(t - delay)/(1 + s) + o_j  (s: calibrated scale)
                        └──► per-wheel grid ──► fusion per rail ──► FIR band-pass ──► bins
+
+Offline, a :class:`~.history.History` keeps each instant's per-wheel roughness on disk, and
+:meth:`RoughnessEstimator.refined` bins the run again with the final scale and band.
 """
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
-from scipy import signal
 
 from ..model import linear as mdl
-from .chainage import OdometryBuffer, ScaleCalibrator
-from ..model.discretize import discrete_model
+from .chainage import OdometryBuffer, ScaleStage
+from ..model.discretize import BAND_FRACTION_OF_FS, discrete_model
+from .dsp import butter2_highpass_sos, sosfilt
 from .dkf import Covariances, DualKalmanFilter, SteadyStateDKF
 from .params import EstimatorParams
 from .preprocess import BiasRemover
-from .binning import apply_bandpass, bandpass_taps, RailFuser, rails_of_wheels, WheelGrid
+from .binning import bandpass_taps, Bins, ChainageBinner, merge_bins, rails_of_wheels
+from .history import History
 from ..model.track_file import load_track
-from ..model.vehicle import Vehicle
-
-
-@dataclass
-class Bins:
-    """Finished bins of one rail: chainage (m) and band-limited roughness (m)."""
-
-    chainage_m: np.ndarray
-    roughness_m: np.ndarray
+from ..model.vehicle import rail_of_wheel, Vehicle
 
 
 @dataclass
@@ -40,14 +39,16 @@ class Counters:
     samples: int = 0
     missing_values: int = 0      # a sensor absent from an instant
     invalid_values: int = 0      # NaN / inf readings
-    late_samples: int = 0        # not newer than what came before
+    late_samples: int = 0        # Imu instants not newer than what came before
+    late_odometry: int = 0       # odometry samples not newer than the last one, or NaN
+    dropped_no_odometry: int = 0  # instants that waited for odometry longer than allowed
     resets: int = 0              # gaps that restarted the filter
     stopped_samples: int = 0     # below min_speed: nothing binned
 
 
 def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,
                           max_speed_mps: Optional[float]) -> float:
-    """Short end of the identifiable band: ``v_max / (0.32 fs)`` unless set.
+    """Short end of the identifiable band: ``v_max / (BAND_FRACTION_OF_FS fs)`` unless set.
 
     ``2 v / fs`` is the Nyquist wavelength. Above 0.32 fs the sensors' anti-alias filter
     (-3 dB at 0.4 fs) and the axle-box-on-bearing modes above Nyquist make the model unreliable
@@ -58,7 +59,7 @@ def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,
     speed = params.max_speed_mps or max_speed_mps
     if not speed:
         raise ValueError('max_speed_mps is needed to set the identifiable band')
-    return max(speed / (0.32 * fs_hz), 3 * params.bin_m)
+    return max(speed / (BAND_FRACTION_OF_FS * fs_hz), 3 * params.bin_m)
 
 
 @lru_cache(maxsize=8)
@@ -84,7 +85,7 @@ class RoughnessEstimator:
 
     def __init__(self, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
                  r_mps2_sq: Optional[float] = None, max_speed_mps: Optional[float] = None,
-                 keep_history: bool = False, stream_output: bool = True):
+                 history: Optional[History] = None, stream_output: bool = True):
         self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
         self.inputs = [s.axle_box_index for s in vehicle.sensors]
         self.linear_model, self.ss = filter_model(vehicle, params.model, fs_hz,
@@ -96,13 +97,11 @@ class RoughnessEstimator:
         self.filter = self._new_filter()
         steady = SteadyStateDKF(self.ss, self.covariances) if params.filter == 'time_varying' \
             else self.filter
-        variance = steady.input_variance
         self.bias = BiasRemover(len(vehicle.sensors), params.bias_time_constant_s, fs_hz)
         # The random-walk input drifts by millimetres below ~2 Hz (ESTIMATION_NOTES.md); a
         # causal high-pass takes it out before the spatial band-pass, whose stop band
         # (-60 dB) would otherwise leak it at the level of the roughness itself.
-        self._drift_sos = signal.butter(2, params.drift_highpass_hz, 'highpass', fs=fs_hz,
-                                        output='sos')
+        self._drift_sos = butter2_highpass_sos(params.drift_highpass_hz, fs_hz)
         self._drift_zi = np.zeros((self._drift_sos.shape[0], 2, len(self.inputs)))
         self.odometry = OdometryBuffer(params.chainage_source)
         offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)
@@ -111,31 +110,24 @@ class RoughnessEstimator:
         self.shortest_m = shortest_wavelength_m(params, fs_hz, max_speed_mps)
         self.taps = bandpass_taps(params.bin_m, params.longest_wavelength_m, self.shortest_m)
         self.origin_m = params.start_chainage_m + min(offsets) - 1.0
-        weights = {w: 1.0 / variance[i] for i, w in enumerate(self.inputs)}
-        self._weights = weights
-        self.grids = {w: WheelGrid(params.bin_m, self.origin_m, params.max_gap_m)
-                      for w in self.inputs}
-        self.fusers = {rail: RailFuser(ws, weights, params.bin_m, self.origin_m, self.taps)
-                       for rail, ws in self.rails.items()}
+        self.weights = {w: 1.0 / steady.input_variance[i] for i, w in enumerate(self.inputs)}
+        self.binner = self._new_binner(self.taps)
         self.scale_error = 0.0
         self.scale_history: List[tuple] = []     # (reference chainage m, estimate) per update
-        self.calibrator = ScaleCalibrator(self.offsets, {w: 'left' if w % 2 == 0 else 'right'
-                                                         for w in self.inputs}, params.bin_m)
-        self._calib = {w: _GrowingGrid() for w in self.inputs}
-        self._calib_grids = {w: WheelGrid(params.bin_m, self.origin_m, params.max_gap_m)
-                             for w in self.inputs}
-        self._calib_done_m = params.start_chainage_m + max(offsets) - min(offsets)
+        self.scale = ScaleStage(self.inputs, self.offsets,
+                                {w: rail_of_wheel(w) for w in self.inputs}, params.bin_m,
+                                self.origin_m, params.max_gap_m, self.taps,
+                                params.calibration_window_m,
+                                params.start_chainage_m + max(offsets) - min(offsets))
+        self.calibrating = params.scale_calibration and self.scale.active
         self.counters = Counters()
         self._pending_t = np.zeros(0)
         self._pending_r = np.zeros((0, len(self.inputs)))
         self._last_t: Optional[float] = None
-        self.keep_history = keep_history
-        # Offline runs that re-bin the whole history at the end need no streamed bins.
+        self.history = history
+        # Offline runs bin again at the end (refined) and need no streamed bins.
         self.stream_output = stream_output
-        self._history: List[np.ndarray] = []
-        self._history_t: List[np.ndarray] = []
 
-    # ------------------------------------------------------------------ inputs
     def _new_filter(self):
         if self.params.filter == 'time_varying':
             return DualKalmanFilter(self.ss, self.covariances, p0_var=1e-8)
@@ -143,14 +135,23 @@ class RoughnessEstimator:
         # (tau ~0.16 s): 1.5 s brings a 20 mm disturbance below 2 um.
         return SteadyStateDKF(self.ss, self.covariances, recover=int(1.5 * self.fs_hz))
 
+    def _new_binner(self, taps: np.ndarray) -> ChainageBinner:
+        return ChainageBinner(self.inputs, self.offsets, self.weights, self.params.bin_m,
+                              self.origin_m, self.params.max_gap_m, taps)
+
+    # ------------------------------------------------------------------ inputs
     def push_odometry(self, t_s, distance_m, speed_mps) -> None:
         """Odometry samples: stamps (s), distance travelled (m), speed (m/s)."""
-        self.counters.late_samples += self.odometry.push(np.atleast_1d(t_s),
-                                                         np.atleast_1d(distance_m),
-                                                         np.atleast_1d(speed_mps))
+        before = len(self.odometry.t_s)
+        self.counters.late_odometry += self.odometry.push(np.atleast_1d(t_s),
+                                                          np.atleast_1d(distance_m),
+                                                          np.atleast_1d(speed_mps))
+        if self.history is not None:
+            odo = self.odometry
+            self.history.add_odometry(odo.t_s[before:], odo.d_m[before:], odo.v_mps[before:])
 
     def push_imu(self, t_s: np.ndarray, accel_mps2: np.ndarray) -> Dict[str, Bins]:
-        """Axle-box samples: instants (n,) in s, specific force (n, n_sensors), NaN = missing.
+        """Axle-box instants (n,) in s, specific force (n, n_sensors), NaN = missing.
 
         Columns follow the vehicle file's ``sensors``. Returns the bins finished by them.
         """
@@ -163,25 +164,23 @@ class RoughnessEstimator:
         if len(t_s) == 0:
             return {}
         invalid = ~np.isfinite(accel) & ~np.isnan(accel)
-        nan_like = np.isnan(accel)
         self.counters.invalid_values += int(invalid.sum())
-        self.counters.missing_values += int(nan_like.sum())
+        self.counters.missing_values += int(np.isnan(accel).sum())
         accel[invalid] = np.nan
         self.counters.samples += len(t_s)
         # A gap in all sensors restarts the filter: its state no longer fits the data.
         gaps = np.diff(np.concatenate([[t_s[0] if self._last_t is None else self._last_t],
                                        t_s])) > self.params.gap_reset_s
         out: Dict[str, Bins] = {}
-        starts = list(np.flatnonzero(gaps)) + [len(t_s)]
         begin = 0
-        for stop in starts:
+        for stop in list(np.flatnonzero(gaps)) + [len(t_s)]:
             if stop > begin:
                 self._filter_chunk(t_s[begin:stop], accel[begin:stop])
             if stop < len(t_s):
-                self._reset()
+                out = merge_bins(out, self._reset())
             begin = stop
         self._last_t = float(t_s[-1])
-        return self._map_and_bin(out)
+        return merge_bins(out, self._map_and_bin())
 
     def _filter_chunk(self, t_s: np.ndarray, accel: np.ndarray) -> None:
         y = self.bias.apply(accel)
@@ -200,170 +199,104 @@ class RoughnessEstimator:
                 partner = self.inputs.index(w ^ 1) if (w ^ 1) in self.inputs else None
                 if partner is not None:
                     unknown[:, partner] |= unknown[:, i]
-        r, self._drift_zi = signal.sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0),
-                                           axis=0, zi=self._drift_zi)
+        r, self._drift_zi = sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0),
+                                    self._drift_zi)
         r[unknown] = np.nan
         self._pending_t = np.concatenate([self._pending_t, t_s - self.params.sensor_delay_s])
         self._pending_r = np.vstack([self._pending_r, r])
 
-    def _reset(self) -> None:
+    def _reset(self) -> Dict[str, Bins]:
+        """Restart the filter after a gap; returns the bins that what came before finished."""
         self.counters.resets += 1
+        out = self._map_and_bin()
         self.filter = self._new_filter()
         self._drift_zi[:] = 0.0
-        self._map_and_bin({})
-        for grid in list(self.grids.values()) + list(self._calib_grids.values()):
-            grid.break_gap()
+        self.binner.break_gap()
+        self.scale.break_gap()
+        if self.history is not None:
+            self.history.mark_restart()
+        return out
+
+    def drop_waiting(self, timeout_s: float) -> int:
+        """Give up instants that waited for odometry longer than ``timeout_s``; return count."""
+        if not len(self._pending_t):
+            return 0
+        horizon = float(self._pending_t[-1]) - timeout_s
+        stale = (self._pending_t < horizon) & (self._pending_t > self.odometry.latest_s)
+        count = int(stale.sum())
+        if count:
+            self._pending_t, self._pending_r = self._pending_t[~stale], self._pending_r[~stale]
+            self.counters.dropped_no_odometry += count
+        return count
 
     # ------------------------------------------------------------------ chainage
     def _chainage(self, d_m: np.ndarray, scale_error: float) -> np.ndarray:
         return self.params.start_chainage_m + d_m / (1.0 + scale_error)
 
-    def _map_and_bin(self, out: Dict[str, Bins], flush: bool = False) -> Dict[str, Bins]:
+    def _map_and_bin(self, flush: bool = False) -> Dict[str, Bins]:
+        """Place the instants the odometry covers on the track, bin them; returns new bins."""
         ready = self._pending_t <= self.odometry.latest_s
         if flush and len(self.odometry.t_s):
             ready[:] = True
         n = int(ready.sum())
-        if n:
-            t, r = self._pending_t[:n], self._pending_r[:n]
-            self._pending_t, self._pending_r = self._pending_t[n:], self._pending_r[n:]
-            if self.keep_history:
-                self._history_t.append(t)
-                self._history.append(r)
-            d, v = self.odometry.at(t)
-            moving = v >= self.params.min_speed_mps
-            self.counters.stopped_samples += int((~moving).sum())
-            x_ref = self._chainage(d, self.scale_error)
-            x_raw = self._chainage(d, 0.0)
-            passes = ((self.grids, x_ref, self._add_fused),) if self.stream_output else ()
-            if self.params.scale_calibration:
-                passes += ((self._calib_grids, x_raw, self._add_calib),)
-            for i, w in enumerate(self.inputs):
-                for grids, x, sink in passes:
-                    for a, b in _runs(moving):
-                        first, values = grids[w].add(x[a:b] + self.offsets[w], r[a:b, i])
-                        sink(w, first, values)
-            self._calibrate(x_raw[-1])
-            latest_ref = x_ref[-1]
-        elif not flush:
-            return out
-        else:
-            latest_ref = None
-        for rail, fuser in (self.fusers.items() if self.stream_output else ()):
-            if latest_ref is None:
-                final_bin = fuser.raw_final if fuser.raw_final is not None else 0
-            else:
-                trailing = latest_ref + min(self.offsets[w] for w in self.rails[rail])
-                final_bin = int(np.floor((trailing - self.origin_m) / self.params.bin_m)) - 1
-            x, values = fuser.advance(final_bin, flush=flush)
-            if len(x):
-                out[rail] = Bins(x, values)
-        self.odometry.forget_before(self._pending_t[0] if len(self._pending_t) and
-                                    not self.keep_history else -np.inf)
-        return out
+        if not n:
+            return {}
+        t, r = self._pending_t[:n], self._pending_r[:n]
+        self._pending_t, self._pending_r = self._pending_t[n:], self._pending_r[n:]
+        if self.history is not None:
+            self.history.add_samples(t, r)
+        d, v = self.odometry.at(t)
+        moving = v >= self.params.min_speed_mps
+        self.counters.stopped_samples += int((~moving).sum())
+        x_raw = self._chainage(d, 0.0)
+        start = 0
+        while start < n:
+            cross = self.scale.crossing(x_raw[start:]) if self.calibrating else None
+            stop = n if cross is None else start + cross + 1
+            part = slice(start, stop)
+            if self.stream_output:
+                self.binner.add(self._chainage(d[part], self.scale_error), r[part], moving[part])
+            if self.calibrating:
+                self.scale.add(x_raw[part], r[part], moving[part])
+                if cross is not None:
+                    self._update_scale(float(x_raw[stop - 1]))
+            start = stop
+        self.odometry.forget_before(self._pending_t[0] if len(self._pending_t) else t[-1])
+        if not self.stream_output:
+            return {}
+        return self.binner.advance(float(self._chainage(d[-1:], self.scale_error)[0]))
 
-    def _add_fused(self, wheel: int, first: int, values: np.ndarray) -> None:
-        rail = 'left' if wheel % 2 == 0 else 'right'
-        self.fusers[rail].add(wheel, first, values)
-
-    def _add_calib(self, wheel: int, first: int, values: np.ndarray) -> None:
-        if self.params.scale_calibration:
-            self._calib[wheel].put(first, values)
-
-    def _calibrate(self, x_raw_latest: float) -> None:
-        """Every ``calibration_window_m`` of track seen by all wheels, update the scale."""
-        if not self.params.scale_calibration or not self.calibrator.pairs:
-            return
-        window = self.params.calibration_window_m
-        trailing = x_raw_latest + min(self.offsets.values())
-        if trailing - self._calib_done_m < window:
-            return
-        lo = int(np.floor((self._calib_done_m - self.origin_m) / self.params.bin_m))
-        hi = int(np.floor((trailing - self.origin_m) / self.params.bin_m))
-        margin = len(self.taps) // 2
-        wheels = list(self._calib)
-        segments = np.array([self._calib[w].get(lo - margin, hi + margin) for w in wheels])
-        filtered = apply_bandpass(segments, self.taps)[:, margin:-margin]   # all in one go
-        estimate = self.calibrator.update(dict(zip(wheels, filtered)))
+    def _update_scale(self, x_raw_m: float) -> None:
+        estimate = self.scale.calibrate()
         if estimate is not None:
             self.scale_error = estimate
-            self.scale_history.append((float(x_raw_latest), float(estimate)))
-        self._calib_done_m = trailing
-        for grid in self._calib.values():
-            grid.drop_before(lo - margin)
+            self.scale_history.append((x_raw_m, float(estimate)))
 
     # ------------------------------------------------------------------ outputs
     def finish(self) -> Dict[str, Bins]:
         """Flush: everything received is final now (end of a bag)."""
-        return self._map_and_bin({}, flush=True)
+        out = self._map_and_bin(flush=True)
+        return merge_bins(out, self.binner.flush()) if self.stream_output else out
 
-    def rebinned(self) -> Dict[str, Bins]:
-        """Offline only: the whole run binned again with the final scale estimate."""
-        if not self.keep_history:
-            raise RuntimeError('rebinned() needs keep_history=True')
-        t = np.concatenate(self._history_t) if self._history_t else np.zeros(0)
-        r = np.vstack(self._history) if self._history else np.zeros((0, len(self.inputs)))
-        d, v = self.odometry.at(t)
-        moving = v >= self.params.min_speed_mps
-        x_ref = self._chainage(d, self.scale_error)
-        fusers = {rail: RailFuser(ws, self._weights, self.params.bin_m, self.origin_m,
-                                  self.taps) for rail, ws in self.rails.items()}
-        for i, w in enumerate(self.inputs):
-            grid = WheelGrid(self.params.bin_m, self.origin_m, self.params.max_gap_m)
-            rail = 'left' if w % 2 == 0 else 'right'
-            for a, b in _runs(moving):
-                grid.break_gap()
-                first, values = grid.add(x_ref[a:b] + self.offsets[w], r[a:b, i])
-                fusers[rail].add(w, first, values)
-        out = {}
-        for rail, fuser in fusers.items():
-            final = fuser.end if fuser.end is not None else 0
-            x, values = fuser.advance(final, flush=True)
-            out[rail] = Bins(x, values)
-        return out
+    def refined(self, shortest_m: Optional[float] = None) -> Iterator[Dict[str, Bins]]:
+        """Offline: bin the whole run again with the final scale (and band), block by block.
 
-    def identifiable_band_m(self):
-        """(shortest, longest) wavelength of the output, m."""
-        return self.shortest_m, self.params.longest_wavelength_m
-
-
-class _GrowingGrid:
-    """A NaN-initialised array over bin indices that grows forward and forgets the past."""
-
-    def __init__(self):
-        self.base = None
-        self.values = np.zeros(0)
-
-    def put(self, first: int, values: np.ndarray) -> None:
-        if not len(values):
-            return
-        if self.base is None:
-            self.base = first
-        stop = first + len(values) - self.base
-        if stop > len(self.values):
-            self.values = np.concatenate([self.values, np.full(stop - len(self.values),
-                                                               np.nan)])
-        start = first - self.base
-        if start < 0:
-            values, start = values[-start:], 0
-        self.values[start:start + len(values)] = values
-
-    def get(self, lo: int, hi: int) -> np.ndarray:
-        out = np.full(hi - lo, np.nan)
-        if self.base is None:
-            return out
-        a, b = max(lo, self.base), min(hi, self.base + len(self.values))
-        if b > a:
-            out[a - lo:b - lo] = self.values[a - self.base:b - self.base]
-        return out
-
-    def drop_before(self, index: int) -> None:
-        if self.base is not None and index > self.base:
-            cut = min(index - self.base, len(self.values))
-            self.values = self.values[cut:]
-            self.base += cut
-
-
-def _runs(mask: np.ndarray):
-    """(start, stop) of the runs of True in ``mask``."""
-    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))
+        Needs the :class:`History`; the same :class:`ChainageBinner` as the streamed pass, fed
+        from disk, so memory stays bounded. ``shortest_m``: the band's short end (default:
+        the streamed pass's).
+        """
+        if self.history is None:
+            raise RuntimeError('refined() needs a History')
+        taps = self.taps if shortest_m is None else bandpass_taps(
+            self.params.bin_m, self.params.longest_wavelength_m, shortest_m)
+        binner = self._new_binner(taps)
+        odometry = self.history.odometry()
+        for t, r, restart in self.history.blocks():
+            if restart:
+                binner.break_gap()
+            d = np.interp(t, odometry[:, 0], odometry[:, 1])
+            moving = np.interp(t, odometry[:, 0], odometry[:, 2]) >= self.params.min_speed_mps
+            x = self._chainage(d, self.scale_error)
+            binner.add(x, r, moving)
+            yield binner.advance(float(x[-1]))
+        yield binner.flush()

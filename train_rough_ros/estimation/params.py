@@ -6,6 +6,7 @@ ROS parameters). Unknown names and bad values are one-line ``UserError``s.
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Optional
 
+from ..checks import check_bool, check_choice, check_keys, check_number
 from ..errors import UserError
 from ..model.track_file import load_track
 from ..io.yamlio import load_yaml
@@ -32,7 +33,7 @@ class EstimatorParams:
     bin_m: float = 0.01                    # output chainage grid
     longest_wavelength_m: float = 3.0      # identifiable band, long end (drift)
     drift_highpass_hz: float = 1.0         # causal high-pass of each wheel's estimate
-    shortest_wavelength_m: Optional[float] = None  # short end; None: max_speed / (0.32 fs)
+    shortest_wavelength_m: Optional[float] = None  # None: max_speed / (BAND_FRACTION_OF_FS fs)
     max_speed_mps: Optional[float] = None  # for the short end; None (offline): from the bag
     min_speed_mps: float = 1.0             # below this nothing is binned (a stopped train)
     max_gap_m: float = 0.25                # no interpolation across longer sample gaps
@@ -55,39 +56,33 @@ _SIGNED = {'start_chainage_m'}
 _OPTIONAL = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
 
 
+def _checked(name: str, value, source: str):
+    """Validate one parameter by its kind: track, choice, flag, or number with its range."""
+    default = getattr(EstimatorParams(), name)
+    if name == 'track':
+        if not isinstance(value, str):
+            raise UserError(f'{source}: track: must be a name or a path, got {value!r}')
+        load_track(value)                      # a wrong one fails here, in one line
+        return value
+    if name in _CHOICES:
+        return check_choice(value, key=name, source=source, choices=_CHOICES[name])
+    if isinstance(default, bool):
+        return check_bool(value, key=name, source=source)
+    if value is None and name in _OPTIONAL:
+        return None
+    if name in _SIGNED:
+        return check_number(value, key=name, source=source)
+    return check_number(value, key=name, source=source, low=0.0,
+                        low_open=name not in _MAY_BE_ZERO)
+
+
 def params_from_dict(data: dict, source: str = '<memory>',
                      base: Optional[EstimatorParams] = None) -> EstimatorParams:
     """Validate ``data`` (a subset of the parameters) on top of ``base`` (default values)."""
-    base = base or EstimatorParams()
-    known = {f.name: f for f in fields(EstimatorParams)}
-    values = {}
-    for name, value in (data or {}).items():
-        if name not in known:
-            raise UserError(f'{source}: {name}: unknown parameter')
-        default = getattr(EstimatorParams(), name)
-        if name == 'track':
-            if not isinstance(value, str):
-                raise UserError(f'{source}: track: must be a name or a path, got {value!r}')
-            load_track(value)                  # a wrong one fails here, in one line
-        elif name in _CHOICES:
-            if value not in _CHOICES[name]:
-                raise UserError(f'{source}: {name}: must be one of {_CHOICES[name]}, '
-                                f'got {value!r}')
-        elif isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise UserError(f'{source}: {name}: must be true or false, got {value!r}')
-        elif value is None and name in _OPTIONAL:
-            pass
-        else:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise UserError(f'{source}: {name}: must be a number, got {value!r}')
-            value = float(value)
-            if value != value or value in (float('inf'), float('-inf')):
-                raise UserError(f'{source}: {name}: must be finite')
-            if name not in _SIGNED and (value < 0 or (value == 0 and name not in _MAY_BE_ZERO)):
-                raise UserError(f'{source}: {name}: must be > 0, got {value:g}')
-        values[name] = value
-    params = replace(base, **values)
+    data = check_keys(data or {}, allowed=[f.name for f in fields(EstimatorParams)],
+                      source=source, noun='parameter')
+    values = {name: _checked(name, value, source) for name, value in data.items()}
+    params = replace(base or EstimatorParams(), **values)
     if params.shortest_wavelength_m is not None and \
             params.shortest_wavelength_m >= params.longest_wavelength_m:
         raise UserError(f'{source}: shortest_wavelength_m must be < longest_wavelength_m')

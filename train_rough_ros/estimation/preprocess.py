@@ -6,7 +6,8 @@ samples after it.
 from typing import Sequence, Tuple
 
 import numpy as np
-from scipy.signal import lfilter
+
+from .dsp import first_order_lowpass
 
 
 def group_samples(stamps_ns: Sequence[np.ndarray], values: Sequence[np.ndarray],
@@ -50,6 +51,9 @@ class BiasRemover:
         self.n_long = max(1, int(round(time_constant_s * fs_hz)))
         self.mean = np.zeros(n_sensors)
         self.count = np.zeros(n_sensors, dtype=np.int64)
+        # The warm-up's running sum, kept as such: recomputing it as mean * count at each
+        # call would make the result depend (in the last bits) on how the data was chunked.
+        self.total = np.zeros(n_sensors)
 
     def apply(self, accel: np.ndarray) -> np.ndarray:
         """Return ``accel`` (n, n_sensors) minus each sensor's running bias; NaN stays NaN."""
@@ -69,12 +73,13 @@ class BiasRemover:
         n_warm = int(np.clip(self.n_long - count, 0, len(values)))
         if n_warm:
             k = count + 1 + np.arange(n_warm)
-            bias[:n_warm] = (self.mean[i] * count + np.cumsum(values[:n_warm])) / k
+            sums = np.cumsum(np.concatenate([[self.total[i]], values[:n_warm]]))[1:]
+            bias[:n_warm] = sums / k
+            self.total[i] = sums[-1]
         if n_warm < len(values):
             a = 1.0 / self.n_long
             start = bias[n_warm - 1] if n_warm else self.mean[i]
-            bias[n_warm:], _ = lfilter([a], [1.0, a - 1.0], values[n_warm:],
-                                       zi=[(1.0 - a) * start])
+            bias[n_warm:] = first_order_lowpass(a, values[n_warm:], start)
         out[valid] = values - bias
         self.mean[i] = bias[-1]
         self.count[i] = count + len(values)

@@ -3,27 +3,23 @@
 Truth and estimate are compared on the estimate's grid, both band-limited by the same FIR
 band-pass (the identifiable band), away from the ends of the run (``edge_m``).
 """
-import io
-import re
-from typing import Dict, Optional
+from dataclasses import replace
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 from scipy import signal
 
+from ..analysis.spectra import section_bands_m, third_octave_levels_db
 from ..estimation.binning import apply_bandpass, bandpass_taps
-from ..sim.track import Defect
-from ..analysis.spectra import band_edges_m, third_octave_centres_m, third_octave_levels_db
+from ..io.csvio import read_columns
+from ..sim.rails import Defect
+
+PROFILE_COLUMNS = ('chainage_m', 'left_m', 'right_m')
 
 
 def load_profile_csv(path) -> Dict[str, np.ndarray]:
-    """Read ``chainage_m,left_m,right_m`` (empty cells as NaN)."""
-    with open(path, encoding='utf-8') as stream:
-        header = stream.readline().strip().split(',')
-        text = stream.read()
-    if ',,' in text or ',\n' in text:
-        text = re.sub(r',(?=,|\n|$)', ',nan', text)
-    data = np.loadtxt(io.StringIO(text), delimiter=',', ndmin=2)
-    return {name: data[:, i] for i, name in enumerate(header)}
+    """Read a profile (``roughness.csv``, ``truth/contact_roughness.csv``): empty cells NaN."""
+    return read_columns(path, required=PROFILE_COLUMNS)
 
 
 def truth_on_grid(truth: Dict[str, np.ndarray], chainage_m: np.ndarray, rail: str) -> np.ndarray:
@@ -39,11 +35,10 @@ def truth_on_grid(truth: Dict[str, np.ndarray], chainage_m: np.ndarray, rail: st
     return np.interp(chainage_m, x, values, left=np.nan, right=np.nan)
 
 
-def evaluation_bands(shortest_m: float, longest_m: float = 1.0) -> np.ndarray:
-    """1/3-octave centres whose whole band lies inside [shortest_m, longest_m]."""
-    centres = third_octave_centres_m(longest_m, shortest_m)
-    long_edge, short_edge = band_edges_m(centres)
-    return centres[(short_edge >= shortest_m * 0.999) & (long_edge <= longest_m * 1.13)]
+def band_limited_truth(truth: Dict[str, np.ndarray], chainage_m: np.ndarray, rail: str,
+                       taps: np.ndarray) -> np.ndarray:
+    """Put the truth on the estimate's grid through the estimate's own band-pass ``taps``."""
+    return apply_bandpass(truth_on_grid(truth, chainage_m, rail), taps)
 
 
 def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], shortest_m: float,
@@ -59,13 +54,13 @@ def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], short
     x = estimate['chainage_m']
     dx = float(np.median(np.diff(x)))
     taps = bandpass_taps(dx, longest_m, shortest_m)
-    bands = evaluation_bands(shortest_m)
+    bands = section_bands_m(shortest_m)
     results = {}
     for rail in ('left', 'right'):
         est = estimate[f'{rail}_m']
         if not np.any(np.isfinite(est)):
             continue
-        ref = apply_bandpass(truth_on_grid(truth, x, rail), taps)
+        ref = band_limited_truth(truth, x, rail, taps)
         ok = np.isfinite(est) & np.isfinite(ref)
         ok &= (x >= x[ok].min() + edge_m) & (x <= x[ok].max() - edge_m) if ok.any() else ok
         inner = ok & ~exclude if exclude is not None else ok
@@ -90,8 +85,8 @@ def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], short
     return results
 
 
-def weld_separability(truth: Dict[str, np.ndarray], welds, shortest_m: float, longest_m: float,
-                      dx_m: float = 0.01, segment_m: float = 20.48,
+def weld_separability(truth: Dict[str, np.ndarray], welds: Sequence[Defect], shortest_m: float,
+                      longest_m: float, dx_m: float = 0.01, segment_m: float = 20.48,
                       skip_m: float = 40.0) -> list:
     """Best achievable significance of each true weld against its rail's random roughness.
 
@@ -111,13 +106,12 @@ def weld_separability(truth: Dict[str, np.ndarray], welds, shortest_m: float, lo
     psd = {}
     out = []
     for weld in welds:
-        rail = weld['rail']
+        rail = weld.rail
         if rail not in psd:
             profile = truth_on_grid(truth, x, rail)
             _, psd[rail] = signal.welch(profile, fs=1.0 / dx_m, window='hann', nperseg=n_seg,
                                         detrend='linear', average='median')
-        shape = Defect(0.0, rail, 'weld', weld['depth_m'], weld['length_m']).shape_m(
-            (np.arange(n_seg) - n_seg // 2) * dx_m)
+        shape = replace(weld, chainage_m=0.0).shape_m((np.arange(n_seg) - n_seg // 2) * dx_m)
         spectrum = np.abs(np.fft.rfft(shape)) ** 2
         out.append(float(np.sqrt(4.0 * dx_m / n_seg * np.sum(spectrum[band] / psd[rail][band]))))
     return out

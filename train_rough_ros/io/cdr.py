@@ -2,14 +2,20 @@
 
 ROS 2 serialises messages as CDR (XCDR1, little endian: the 4-byte header ``00 01 00 00``),
 each primitive aligned to its size counted from the end of that header. With a fixed
-``frame_id`` every message of a topic has the same layout, so a whole topic is one numpy
-structured array: ~1 us per message instead of ~20 us through a generic serialiser. Layouts are
-checked against ``rclpy.serialization`` and ``rosbags`` in ``test/test_bag.py``.
+``frame_id`` every message of a topic has the same layout, so encoding a whole topic is one
+numpy structured array: ~1 us per message instead of ~20 us through a generic serialiser.
+Decoding is one compiled loop over messages anywhere in a buffer (a bag's chunk, or the
+node's batch joined), ~10 ns a message: once the frame ids are padded the doubles sit at fixed
+distances from a message's end, so its length gives the layout and the frame id's length
+field checks it. The bag reader and the node use the same decoders. Layouts are checked
+against ``rclpy.serialization`` and ``rosbags`` in ``test/test_bag.py``.
 """
 from functools import lru_cache
-from typing import Dict
+from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
+
+from ..jit import njit
 
 CDR_HEADER = b'\x00\x01\x00\x00'
 
@@ -131,112 +137,244 @@ def encode_point_stamped(stamp_ns: int, x: np.ndarray, z: np.ndarray,
     return _serialised(records)
 
 
-def _read_string(raw: bytes, offset: int):
+def read_string(raw: bytes, offset: int) -> Tuple[str, int]:
+    """Return the CDR string whose length field is at or after ``offset``, and its end.
+
+    ``offset`` counts from the start of the message (CDR header included), so the header's
+    ``frame_id`` of any stamped message is ``read_string(raw, 12)``.
+    """
     length_at = _align(offset - 4, 4) + 4
     n = int.from_bytes(raw[length_at:length_at + 4], 'little')
-    return raw[length_at + 4:length_at + 4 + n - 1].decode(), length_at + 4 + n
+    return raw[length_at + 4:length_at + 4 + n - 1].decode(errors='replace'), length_at + 4 + n
 
 
-def decode_imu(messages) -> Dict[str, np.ndarray]:
-    """Decode CDR Imu messages (bytes, or :class:`MessageRefs`).
+# Once the frame ids are padded, the doubles of an Imu and an Odometry are aligned to 8, so
+# the message length alone fixes where they are, counted from the end (imu_dtype,
+# odometry_dtype): the decoders need no per-message layout, only a consistency check.
+_IMU_EMPTY = imu_dtype('')
+IMU_MIN_BYTES = _IMU_EMPTY.itemsize
+_IMU_DOUBLES_BYTES = IMU_MIN_BYTES - _IMU_EMPTY.fields['orientation'][1]
+IMU_ACCEL_Z_FROM_END = IMU_MIN_BYTES - (_IMU_EMPTY.fields['linear_acceleration'][1] + 16)
+IMU_VARIANCE_FROM_END = IMU_MIN_BYTES - (
+    _IMU_EMPTY.fields['linear_acceleration_covariance'][1] + 64)
+_ODOM_EMPTY = odometry_dtype('', '')
+ODOM_MIN_BYTES = _ODOM_EMPTY.itemsize
+_ODOM_DOUBLES_BYTES = ODOM_MIN_BYTES - _ODOM_EMPTY.fields['position'][1]
+ODOM_POSITION_X_FROM_END = _ODOM_DOUBLES_BYTES
+ODOM_LINEAR_X_FROM_END = ODOM_MIN_BYTES - _ODOM_EMPTY.fields['linear'][1]
+_HEADER_U32 = int.from_bytes(CDR_HEADER, 'little')
+_FRAME_LEN_AT = 12             # CDR header, stamp (sec, nanosec), then header.frame_id
+
+
+# Little-endian reads at any offset, byte by byte: a view per read (``buf[p:p + 8].view``)
+# costs ~50 ns in numba; these inline to a few instructions.
+@njit(cache=True, nogil=True, inline='always')
+def _u32(buf, p):
+    return (np.int64(buf[p]) | (np.int64(buf[p + 1]) << 8) | (np.int64(buf[p + 2]) << 16)
+            | (np.int64(buf[p + 3]) << 24))
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _f64(buf, p, bits, value):
+    """Float64 at ``p``: its bytes go into ``bits`` (int64[1]), ``value`` views them."""
+    bits[0] = _u32(buf, p) | (_u32(buf, p + 4) << 32)
+    return value[0]
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _stamp(buf, p):
+    sec = _u32(buf, p + 4)
+    sec = sec - (1 << 32) if sec >= (1 << 31) else sec          # int32
+    return sec * 1_000_000_000 + _u32(buf, p + 8)
+
+
+@njit(cache=True, nogil=True)
+def _imu_kernel(buf, offsets, sizes, expected, stamp_ns, accel, variance, status):
+    """Per message: 0 decoded, 1 undecodable, 2 decodable with another frame id."""
+    n_expected = expected.shape[0]
+    bits = np.zeros(1, np.int64)
+    value = bits.view(np.float64)
+    for k in range(offsets.shape[0]):
+        p, size = offsets[k], sizes[k]
+        status[k] = 1
+        if size < IMU_MIN_BYTES or (size - 4) % 8 != 0 or p < 0 or p + size > buf.shape[0] \
+                or _u32(buf, p) != _HEADER_U32:
+            continue
+        if n_expected:
+            status[k] = 2
+            if _FRAME_LEN_AT + n_expected > size:
+                continue
+            same = True
+            for i in range(n_expected):
+                if buf[p + _FRAME_LEN_AT + i] != expected[i]:
+                    same = False
+                    break
+            if not same:
+                continue
+            status[k] = 1
+        # The frame id ends at 12 + its length (without the CDR header); padded to 8, that
+        # is where the doubles start.
+        if (_u32(buf, p + _FRAME_LEN_AT) + 12 + 7) // 8 * 8 != size - 4 - _IMU_DOUBLES_BYTES:
+            continue
+        stamp_ns[k] = _stamp(buf, p)
+        accel[k] = _f64(buf, p + size - IMU_ACCEL_Z_FROM_END, bits, value)
+        variance[k] = _f64(buf, p + size - IMU_VARIANCE_FROM_END, bits, value)
+        status[k] = 0
+
+
+@njit(cache=True, nogil=True)
+def _odometry_kernel(buf, offsets, sizes, stamp_ns, distance, speed, status):
+    """Per message: 0 decoded, 1 undecodable."""
+    bits = np.zeros(1, np.int64)
+    value = bits.view(np.float64)
+    for k in range(offsets.shape[0]):
+        p, size = offsets[k], sizes[k]
+        status[k] = 1
+        if size < ODOM_MIN_BYTES or (size - 4) % 8 != 0 or p < 0 or p + size > buf.shape[0] \
+                or _u32(buf, p) != _HEADER_U32:
+            continue
+        # Offsets without the CDR header: frame id at 8, then the child frame id aligned 4.
+        child_at = (min(_u32(buf, p + _FRAME_LEN_AT), size) + 12 + 3) // 4 * 4
+        if child_at + 8 > size:
+            continue
+        child_end = child_at + 4 + _u32(buf, p + 4 + child_at)
+        if (child_end + 7) // 8 * 8 != size - 4 - _ODOM_DOUBLES_BYTES:
+            continue
+        stamp_ns[k] = _stamp(buf, p)
+        distance[k] = _f64(buf, p + size - ODOM_POSITION_X_FROM_END, bits, value)
+        speed[k] = _f64(buf, p + size - ODOM_LINEAR_X_FROM_END, bits, value)
+        status[k] = 0
+
+
+def joined(messages: Sequence[bytes]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Join serialised messages into one buffer: ``(buf, offsets, sizes)``."""
+    sizes = np.fromiter((len(m) for m in messages), np.int64, len(messages))
+    offsets = np.zeros(len(sizes), np.int64)
+    np.cumsum(sizes[:-1], out=offsets[1:])
+    return np.frombuffer(b''.join(messages), np.uint8), offsets, sizes
+
+
+@lru_cache(maxsize=64)
+def _expected_frame(frame_id: Optional[str]) -> np.ndarray:
+    if frame_id is None:
+        return np.zeros(0, np.uint8)
+    text = frame_id.encode()
+    return np.frombuffer((len(text) + 1).to_bytes(4, 'little') + text + b'\0', np.uint8)
+
+
+def imu_fields(buf: np.ndarray, offsets: np.ndarray, sizes: np.ndarray,
+               frame_id: Optional[str] = None):
+    """Stamp, ``linear_acceleration.z``, its variance and a status per Imu message in ``buf``.
+
+    ``offsets``/``sizes`` locate the messages (any sizes, any order). The status is 0 for
+    decoded, 1 for undecodable (not little-endian CDR, or not an Imu's layout: the frame id's
+    length must put the doubles where the message length says), 2 for a frame id other than
+    ``frame_id`` (when given). Compiled: ~10 ns a message.
+    """
+    n = len(offsets)
+    stamp_ns, status = np.zeros(n, np.int64), np.empty(n, np.uint8)
+    accel, variance = np.zeros(n), np.zeros(n)
+    _imu_kernel(buf, np.asarray(offsets, np.int64), np.asarray(sizes, np.int64),
+                _expected_frame(frame_id), stamp_ns, accel, variance, status)
+    return stamp_ns, accel, variance, status
+
+
+def odometry_fields(buf: np.ndarray, offsets: np.ndarray, sizes: np.ndarray):
+    """Stamp, ``pose.pose.position.x``, ``twist.twist.linear.x``, status per Odometry."""
+    n = len(offsets)
+    stamp_ns, status = np.zeros(n, np.int64), np.empty(n, np.uint8)
+    distance, speed = np.zeros(n), np.zeros(n)
+    _odometry_kernel(buf, np.asarray(offsets, np.int64), np.asarray(sizes, np.int64),
+                     stamp_ns, distance, speed, status)
+    return stamp_ns, distance, speed, status
+
+
+class ImuColumns(NamedTuple):
+    """Decoded Imu messages (:func:`decode_imu_at`)."""
+
+    taken: np.ndarray                 # index of each decoded message among those given
+    stamp_ns: np.ndarray
+    accel_z_mps2: np.ndarray          # linear_acceleration.z
+    variance_mps2_sq: np.ndarray      # linear_acceleration_covariance[8]
+    undecodable: int                  # not little-endian CDR, or not an Imu's layout
+    wrong_frame: int                  # decodable, but header.frame_id is not the expected one
+    frame_ids: List[str]              # of the first decoded message
+
+
+def frame_ids(buf: np.ndarray, offset: int, size: int, child: bool = False) -> List[str]:
+    """``header.frame_id`` (and ``child_frame_id``) of the message at ``offset``."""
+    raw = buf[offset:offset + size].tobytes()
+    frame, end = read_string(raw, _FRAME_LEN_AT)
+    return [frame, read_string(raw, end)[0]] if child else [frame]
+
+
+def decode_imu_at(buf: np.ndarray, offsets: np.ndarray, sizes: np.ndarray,
+                  frame_id: Optional[str] = None) -> ImuColumns:
+    """Decode the Imu messages at ``offsets`` in ``buf``, leaving out bad ones (counted)."""
+    stamp_ns, accel, variance, status = imu_fields(buf, offsets, sizes, frame_id)
+    taken = np.flatnonzero(status == 0)
+    wrong = int(np.count_nonzero(status == 2))
+    if len(taken) < len(status):
+        stamp_ns, accel, variance = stamp_ns[taken], accel[taken], variance[taken]
+    frames = frame_ids(buf, int(offsets[taken[0]]), int(sizes[taken[0]])) if len(taken) else []
+    return ImuColumns(taken, stamp_ns, accel, variance, len(status) - len(taken) - wrong,
+                      wrong, frames)
+
+
+class OdometryColumns(NamedTuple):
+    """Decoded Odometry messages (:func:`decode_odometry_at`)."""
+
+    taken: np.ndarray
+    stamp_ns: np.ndarray
+    distance_m: np.ndarray            # pose.pose.position.x
+    speed_mps: np.ndarray             # twist.twist.linear.x
+    undecodable: int
+    frame_ids: List[str]              # frame id and child frame id of the first
+
+
+def decode_odometry_at(buf: np.ndarray, offsets: np.ndarray,
+                       sizes: np.ndarray) -> OdometryColumns:
+    """Decode the Odometry messages at ``offsets`` in ``buf``, leaving out bad ones."""
+    stamp_ns, distance, speed, status = odometry_fields(buf, offsets, sizes)
+    taken = np.flatnonzero(status == 0)
+    if len(taken) < len(status):
+        stamp_ns, distance, speed = stamp_ns[taken], distance[taken], speed[taken]
+    frames = frame_ids(buf, int(offsets[taken[0]]), int(sizes[taken[0]]), child=True) \
+        if len(taken) else []
+    return OdometryColumns(taken, stamp_ns, distance, speed, len(status) - len(taken), frames)
+
+
+def odometry_offsets(raw: bytes) -> Tuple[int, int]:
+    """Byte offsets of ``pose.pose.position.x`` and ``twist.twist.linear.x`` in ``raw``.
+
+    Raises ValueError if ``raw`` is not a little-endian CDR ``nav_msgs/msg/Odometry``.
+    """
+    status = odometry_fields(np.frombuffer(raw, np.uint8), np.zeros(1, np.int64),
+                             np.array([len(raw)]))[3]
+    if status[0]:
+        raise ValueError('not a nav_msgs/msg/Odometry in little-endian CDR')
+    return len(raw) - ODOM_POSITION_X_FROM_END, len(raw) - ODOM_LINEAR_X_FROM_END
+
+
+def decode_imu(messages: Sequence[bytes]) -> Dict[str, np.ndarray]:
+    """Decode serialised Imu messages (undecodable ones left out, counted).
 
     Returns ``stamp_ns`` (n,), ``accel_z_mps2`` (n,), ``accel_variance`` (n,)
-    (``linear_acceleration_covariance[8]``) and ``frames``, the distinct frame ids.
+    (``linear_acceleration_covariance[8]``), ``frames`` (of the first) and ``undecodable``.
     """
-    def fields(dtype):
-        return {'accel_z_mps2': dtype.fields['linear_acceleration'][1] + 16,
-                'accel_variance': dtype.fields['linear_acceleration_covariance'][1] + 64}
-    return _decode(messages, lambda raw: imu_dtype(_read_string(raw, 12)[0]), fields)
+    c = decode_imu_at(*joined([bytes(m) for m in messages]))
+    return {'stamp_ns': c.stamp_ns, 'accel_z_mps2': c.accel_z_mps2,
+            'accel_variance': c.variance_mps2_sq, 'frames': c.frame_ids,
+            'undecodable': c.undecodable}
 
 
-def decode_odometry(messages) -> Dict[str, np.ndarray]:
-    """Decode CDR Odometry messages.
+def decode_odometry(messages: Sequence[bytes]) -> Dict[str, np.ndarray]:
+    """Decode serialised Odometry messages.
 
     Returns ``stamp_ns``, ``distance_m`` (``pose.position.x``), ``speed_mps``
-    (``twist.linear.x``), ``frames`` and ``child_frames``.
+    (``twist.linear.x``), ``frames`` and ``child_frames`` (of the first) and ``undecodable``.
     """
-    def dtype_of(raw):
-        frame, end = _read_string(raw, 12)
-        child, _ = _read_string(raw, end)
-        return odometry_dtype(frame, child)
-
-    def fields(dtype):
-        return {'distance_m': dtype.fields['position'][1],
-                'speed_mps': dtype.fields['linear'][1]}
-    return _decode(messages, dtype_of, fields)
-
-
-def gather(buf: np.ndarray, starts: np.ndarray, size: int) -> np.ndarray:
-    """Bytes ``buf[s:s + size]`` for every ``s`` in ``starts``, as a (n, size) uint8 array.
-
-    A gather over a sliding-window view: one index per message, not one per byte.
-    """
-    return np.lib.stride_tricks.sliding_window_view(buf, size)[starts]
-
-
-class MessageRefs:
-    """Equal-size messages inside one decompressed chunk: the buffer and their start offsets."""
-
-    def __init__(self, buf: np.ndarray, starts: np.ndarray, size: int):
-        self.buf, self.starts, self.size = buf, starts, size
-
-    def __len__(self) -> int:
-        return len(self.starts)
-
-    def first(self) -> bytes:
-        """Return the first message's bytes."""
-        return bytes(self.buf[self.starts[0]:self.starts[0] + self.size])
-
-    def field(self, offset: int, dtype: np.dtype) -> np.ndarray:
-        """One field of every message, gathered without copying the rest."""
-        raw = gather(self.buf, self.starts + offset, dtype.itemsize)
-        return raw.view(dtype.base).reshape((len(self.starts),) + dtype.shape)
-
-    def blocks(self) -> np.ndarray:
-        """All messages as a (n, size) uint8 array."""
-        return gather(self.buf, self.starts, self.size)
-
-
-def _decode(messages, dtype_of, fields_of) -> Dict[str, np.ndarray]:
-    """Decode messages: bytes, or :class:`MessageRefs` of equal-size messages in a chunk.
-
-    ``fields_of(dtype)`` names the float64 fields wanted and their byte offsets; they and the
-    stamp are gathered in one pass (24-40 bytes per message, not the whole message). The
-    frame ids of the first message of each group are returned as ``frames`` (and
-    ``child_frames``).
-    """
-    if not len(messages):
-        raise ValueError('no messages')
-    if isinstance(messages[0], MessageRefs):
-        refs = [m for m in messages if len(m)]
-    else:
-        by_length: Dict[int, list] = {}
-        for message in messages:
-            by_length.setdefault(len(message), []).append(bytes(message))
-        refs = [MessageRefs(np.frombuffer(b''.join(group), dtype=np.uint8),
-                            np.arange(len(group)) * length, length)
-                for length, group in by_length.items()]
-    columns: Dict[str, list] = {}
-    frames, children = [], []
-    for ref in refs:
-        head = ref.first()
-        if head[:4] != CDR_HEADER:
-            raise ValueError('not little-endian CDR')
-        dtype = dtype_of(head)
-        if dtype.itemsize != ref.size:
-            raise ValueError('message length does not match its layout')
-        wanted = fields_of(dtype)
-        stamps = gather(ref.buf, ref.starts + 4, 8).view('<u4')    # sec, nanosec
-        columns.setdefault('stamp_ns', []).append(
-            stamps[:, 0].astype(np.int64) * 1_000_000_000 + stamps[:, 1])
-        for name, offset in wanted.items():
-            columns.setdefault(name, []).append(
-                gather(ref.buf, ref.starts + offset, 8).view('<f8')[:, 0])
-        frames.append(_read_string(head, 12)[0])
-        if 'child' in dtype.names:
-            children.append(_read_string(head, _read_string(head, 12)[1])[0])
-    out = {name: np.concatenate(parts) for name, parts in columns.items()}
-    out['frames'] = list(dict.fromkeys(frames))
-    if children:
-        out['child_frames'] = list(dict.fromkeys(children))
-    return out
+    c = decode_odometry_at(*joined([bytes(m) for m in messages]))
+    return {'stamp_ns': c.stamp_ns, 'distance_m': c.distance_m, 'speed_mps': c.speed_mps,
+            'frames': c.frame_ids[:1], 'child_frames': c.frame_ids[1:],
+            'undecodable': c.undecodable}

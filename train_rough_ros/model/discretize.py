@@ -31,8 +31,18 @@ import numpy as np
 import scipy.linalg as sla
 
 from .linear import SecondOrderModel, StateSpace, state_space
+from .modes import undamped_modes
 
 METHODS = ('tustin', 'tustin_prewarped')
+# The band edge, as a fraction of the sampling rate, up to which the discrete model is
+# trusted: the prewarped model matches the continuous one within ~1.5 dB up to it, while
+# above it the sensors' anti-alias filter (-3 dB at 0.4 fs), Tustin's frequency warping and
+# the axle-box-on-bearing modes above Nyquist (only their skirt is matched) make it unreliable.
+# The identifiable band's short end (v_max / (0.32 fs)), the prewarp fit and the L-curve's
+# band-pass all end here.
+BAND_FRACTION_OF_FS = 0.32
+# The prewarp fit's low end: the contact and bearing modes matter above it.
+_FIT_LOW_FRACTION_OF_FS = 0.02
 
 
 def tustin(ss: StateSpace, fs_hz: float) -> StateSpace:
@@ -87,12 +97,12 @@ def contact_prewarped_model(model: SecondOrderModel, fs_hz: float,
 
 def _undamped_frequencies(model: SecondOrderModel) -> np.ndarray:
     """Return the undamped natural angular frequencies (rad/s), ascending."""
-    return np.sqrt(np.maximum(sla.eigh(model.K, model.M, eigvals_only=True), 0.0))
+    return undamped_modes(model)[0]
 
 
 def _wheelset_modes(model: SecondOrderModel):
     """Return the indices of the undamped modes led by wheelset bounce, and by roll."""
-    _, phi = sla.eigh(model.K, model.M)
+    _, phi = undamped_modes(model)
     energy = np.diag(model.M)[:, None] * phi ** 2
     leaders = [model.dof_names[int(np.argmax(e))] for e in energy.T]
     bounce = [i for i, name in enumerate(leaders) if name.startswith('wheelset')
@@ -120,7 +130,8 @@ def with_rail_mass_scale(model: SecondOrderModel, scale: float) -> SecondOrderMo
     return replace(model, M=M)
 
 
-def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 0.32),
+def prewarped_model(model: SecondOrderModel, fs_hz: float,
+                    band_fraction=(_FIT_LOW_FRACTION_OF_FS, BAND_FRACTION_OF_FS),
                     n_freq: int = 41) -> SecondOrderModel:
     """Return the model Tustin should discretise: contact modes prewarped, bearing matched.
 
@@ -132,7 +143,8 @@ def prewarped_model(model: SecondOrderModel, fs_hz: float, band_fraction=(0.02, 
     (least rms dB error) between ``band_fraction`` of ``fs``; for each candidate the
     contact modes are prewarped by :func:`contact_prewarped_model`. A track model's rail
     masses ride on the contact spring at ~710 Hz, which Tustin folds to ~370 Hz (+2..6 dB
-    from 150 Hz up); their mass is scaled likewise (0.05..1): within 1.5 dB up to 0.32 fs.
+    from 150 Hz up); their mass is scaled likewise (0.05..1): within 1.5 dB up to
+    :data:`BAND_FRACTION_OF_FS` (0.32 fs).
     """
     if model.bearing_coupling is None or model.bearing_k_n_per_m <= 0:
         return contact_prewarped_model(model, fs_hz)

@@ -126,14 +126,13 @@ class SecondOrderModel:
     """``M u'' + C u' + K u = W K_H r``: matrices of a (full or reduced) linear vehicle model.
 
     Shapes: ``M, C, K`` (n, n); ``G_contact`` (8, n), vertical wheel displacement at each
-    contact; ``K_suspension`` (n, n) is ``K`` without the contact springs; ``sensor_rows``
-    (n_sensors, n) is the selection ``W^a`` of the instrumented axle-box bounce DOFs.
+    contact; ``sensor_rows`` (n_sensors, n) is the selection ``W^a`` of the instrumented
+    axle-box bounce DOFs.
     """
 
     M: np.ndarray
     C: np.ndarray
     K: np.ndarray
-    K_suspension: np.ndarray
     G_contact: np.ndarray
     k_h_n_per_m: np.ndarray
     sensor_rows: np.ndarray
@@ -234,7 +233,7 @@ def hertz_linear_stiffness_n_per_m(hertz_constant: float, load_n) -> np.ndarray:
 
 
 def suspension_matrices(vehicle: Vehicle) -> Tuple[np.ndarray, np.ndarray]:
-    """``K_suspension, C`` (25, 25) assembled from all suspension elements."""
+    """Suspension stiffness and damping ``K_s, C`` (25, 25) from all suspension elements."""
     K = np.zeros((N_DOF, N_DOF))
     C = np.zeros((N_DOF, N_DOF))
     for g, k, c in suspension_elements(vehicle):
@@ -289,7 +288,7 @@ def full_model(vehicle: Vehicle, track: Optional[Track] = None) -> SecondOrderMo
     for i, sensor in enumerate(vehicle.sensors):
         sensor_rows[i, axle_box_dof(sensor.wheelset, sensor.side)] = 1.0
     return SecondOrderModel(
-        M=np.diag(masses), C=C, K=K, K_suspension=K_s, G_contact=G, k_h_n_per_m=k_h,
+        M=np.diag(masses), C=C, K=K, G_contact=G, k_h_n_per_m=k_h,
         sensor_rows=sensor_rows, dof_names=tuple(names),
         wheel_names=tuple(vehicle.wheel_names()),
         sensor_names=tuple(s.name for s in vehicle.sensors), static_wheel_load_n=loads,
@@ -311,7 +310,7 @@ def reduced_model(full: SecondOrderModel) -> SecondOrderModel:
     block = np.ix_(lower, lower)
     return replace(
         full, M=full.M[block], C=full.C[block], K=full.K[block],
-        K_suspension=full.K_suspension[block], G_contact=full.G_contact[:, lower],
+        G_contact=full.G_contact[:, lower],
         sensor_rows=full.sensor_rows[:, lower], bearing_coupling=full.bearing_coupling[:, lower],
         dof_names=tuple(full.dof_names[i] for i in lower), dofs=tuple(full.dofs[i] for i in lower))
 
@@ -384,55 +383,6 @@ def _input_list(model: SecondOrderModel, inputs) -> List[int]:
 
 def _is_diagonal(matrix: np.ndarray) -> bool:
     return np.count_nonzero(matrix - np.diag(np.diag(matrix))) == 0
-
-
-@dataclass(frozen=True)
-class Mode:
-    """A vibration mode: undamped natural frequency, damping ratio, dominant DOF."""
-
-    frequency_hz: float
-    damping_ratio: float
-    label: str
-
-
-def modes(model: SecondOrderModel) -> List[Mode]:
-    """Damped modes of ``model`` from the eigenvalues of ``A_c``, sorted by frequency.
-
-    Each underdamped pair gives ``f_n = |lambda| / 2 pi`` and ``zeta = -Re(lambda)/|lambda|``;
-    the label is the DOF carrying most of the mode's kinetic energy ``m_i |phi_i|^2``.
-    """
-    ss = state_space(model)
-    values, vectors = np.linalg.eig(ss.A)
-    n = model.n_dof
-    masses = np.diag(model.M)
-    found = []
-    for value, vector in zip(values, vectors.T):
-        if value.imag < 0:
-            continue
-        magnitude = abs(value)
-        label = _mode_label(model.dof_names, masses * np.abs(vector[:n]) ** 2)
-        found.append(Mode(magnitude / (2 * np.pi), -value.real / magnitude if magnitude else 1.0,
-                          label))
-    return sorted(found, key=lambda m: m.frequency_hz)
-
-
-def _mode_label(names: Sequence[str], energy: np.ndarray) -> str:
-    """Name a mode by its dominant kind of motion (e.g. ``wheelset bounce``).
-
-    Identical bodies share repeated eigenvalues, whose eigenvectors are an arbitrary mix; the
-    body number is named only when one body holds >= 60 % of that kind's energy.
-    """
-    kinds = [' '.join(w for w in name.split() if not w.isdigit() and w not in SIDES)
-             for name in names]
-    totals = {}
-    for kind, e in zip(kinds, energy):
-        totals[kind] = totals.get(kind, 0.0) + e
-    kind = max(totals, key=totals.get)
-    members = [i for i, k in enumerate(kinds) if k == kind]
-    best = max(members, key=lambda i: energy[i])
-    if len(members) > 1 and energy[best] >= 0.6 * totals[kind]:
-        return names[best]
-    return kind if len(members) == 1 else f'{kind} (several)'
 
 
 def static_deflection_m(vehicle: Vehicle, model: Optional[SecondOrderModel] = None) -> np.ndarray:

@@ -8,12 +8,14 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Optional
 
+from ..checks import check_keys, check_number
 from ..errors import UserError
 from .linear import Track
 from ..paths import config_path
 from ..io.yamlio import load_yaml
 
 RIGID = 'rigid'
+TRACK_FIELDS = tuple(f.name for f in fields(Track))
 
 
 def track_names() -> list:
@@ -40,20 +42,13 @@ def load_track(spec: str) -> Optional[Track]:
     return track_from_dict(data.get('track', data) if isinstance(data, dict) else data, str(path))
 
 
-def track_from_dict(data, source: str) -> Track:
-    """Validate a ``track:`` mapping: known names, finite numbers, masses and springs > 0."""
-    if not isinstance(data, dict):
-        raise UserError(f'{source}: track: expected a mapping')
-    known = {f.name for f in fields(Track)}
-    values = {}
-    for name, value in data.items():
-        if name not in known:
-            raise UserError(f'{source}: track.{name}: unknown parameter '
-                            f"(known: {', '.join(sorted(known))})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or value != value or abs(value) == float('inf'):
-            raise UserError(f'{source}: track.{name}: must be a finite number, got {value!r}')
-        if value < 0 or (value == 0 and 'damping' not in name):
-            raise UserError(f'{source}: track.{name}: must be > 0, got {value:g}')
-        values[name] = float(value)
-    return Track(**values)
+def track_from_dict(data, source: str, section: str = 'track') -> Track:
+    """Validate a ``track:`` mapping: known names; masses and springs > 0, dampings >= 0.
+
+    The one validation of a :class:`Track`, for track files and for a scenario's ``track:``
+    section alike; omitted fields keep their defaults.
+    """
+    check_keys(data, allowed=TRACK_FIELDS, source=source, section=section, noun='parameter')
+    return Track(**{name: check_number(value, key=f'{section}.{name}', source=source, low=0.0,
+                                       low_open='damping' not in name)
+                    for name, value in data.items()})

@@ -5,11 +5,10 @@ bogies, four wheelsets and eight axle boxes. Every problem is reported as one ``
 line naming the file and the key, e.g. ``coach.yaml: car_body.mass_kg: must be > 0, got -1``.
 """
 from dataclasses import dataclass, field
-import math
 from pathlib import Path
 from typing import List, Optional, Tuple
 
-from ..errors import UserError
+from ..checks import check_choice, check_keys, check_number, fail
 from ..io.yamlio import load_yaml
 
 N_WHEELSETS = 4
@@ -17,6 +16,14 @@ N_BOGIES = 2
 SIDES = ('left', 'right')
 GRAVITY_MPS2 = 9.81
 DEFAULT_WHEEL_RADIUS_M = 0.46
+
+
+def rail_of_wheel(wheel_index: int) -> str:
+    """Return the rail (``'left'`` or ``'right'``) under wheel ``wheel_index`` (0..7).
+
+    Wheels are numbered in input order: wheelset 1 left, wheelset 1 right, wheelset 2 left, ...
+    """
+    return SIDES[wheel_index % len(SIDES)]
 
 
 @dataclass(frozen=True)
@@ -63,7 +70,7 @@ class Sensor:
     @property
     def axle_box_index(self) -> int:
         """Index 0..7 of the axle box: wheelset 1 left, wheelset 1 right, wheelset 2 left, ..."""
-        return 2 * (self.wheelset - 1) + SIDES.index(self.side)
+        return len(SIDES) * (self.wheelset - 1) + SIDES.index(self.side)
 
 
 @dataclass(frozen=True)
@@ -112,63 +119,37 @@ _SCHEMA = {
 }
 _CONTACT_REQUIRED = ('hertz_constant_n_per_m1p5', 'half_gauge_m')
 _CONTACT_OPTIONAL = ('static_wheel_load_n', 'wheel_radius_m', 'damping_ns_per_m')
-_TOP_KEYS = set(_SCHEMA) | {'name', 'contact', 'geometry', 'sensors'}
+_TOP_KEYS = tuple(_SCHEMA) + ('contact', 'geometry', 'sensors')
+_GEOMETRY_KEYS = ('wheelset_offsets_m', 'bogie_offsets_m')
+_SENSOR_KEYS = ('name', 'wheelset', 'side')
 
 
-class _Checker:
-    """Collects the file name so that every message names file and key."""
+def _positive(value, key: str, source: str) -> float:
+    # A damping may be zero (an undamped element); masses, inertias, springs, lengths may not.
+    zero_allowed = key.endswith('damping_ns_per_m')
+    return check_number(value, key=key, source=source, low=0.0, low_open=not zero_allowed)
 
-    def __init__(self, source: str):
-        self.source = source
 
-    def fail(self, key: str, problem: str):
-        raise UserError(f'{self.source}: {key}: {problem}')
+def _section(data: dict, key: str, required, optional=(), *, source: str) -> dict:
+    """Check one section's keys and return its values as positive floats.
 
-    def mapping(self, data, key: str, required, optional=()) -> dict:
-        if not isinstance(data, dict):
-            self.fail(key, 'expected a mapping')
-        unknown = sorted(set(data) - set(required) - set(optional))
-        if unknown:
-            self.fail(f'{key}.{unknown[0]}' if key else unknown[0], 'unknown key')
-        for name in required:
-            if name not in data:
-                self.fail(f'{key}.{name}' if key else name, 'missing')
-        return data
-
-    def number(self, value, key: str, positive: bool = True) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f'must be a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(key, f'must be finite, got {value!r}')
-        if positive and value <= 0.0:
-            self.fail(key, f'must be > 0, got {value:g}')
-        return value
-
-    def numbers(self, data: dict, key: str) -> dict:
-        return {name: self.number(value, f'{key}.{name}') for name, value in data.items()}
+    An optional key given as ``~`` (null) takes its default.
+    """
+    check_keys(data, allowed=tuple(required) + tuple(optional), required=required,
+               source=source, section=key)
+    return {name: _positive(value, f'{key}.{name}', source)
+            for name, value in data.items() if value is not None or name not in optional}
 
 
 def vehicle_from_dict(data: dict, source: str = '<memory>') -> Vehicle:
     """Validate a parsed vehicle file and build a :class:`Vehicle`."""
-    check = _Checker(source)
-    check.mapping(data, '', _TOP_KEYS - {'name'}, optional=('name',))
-    parts = {}
-    for key, fields in _SCHEMA.items():
-        parts[key] = check.numbers(check.mapping(data[key], key, fields), key)
-
-    contact_raw = check.mapping(data['contact'], 'contact', _CONTACT_REQUIRED, _CONTACT_OPTIONAL)
-    contact_raw = {k: v for k, v in contact_raw.items() if v is not None}
-    contact = Contact(**check.numbers(contact_raw, 'contact'))
-
-    geometry = check.mapping(data['geometry'], 'geometry',
-                             ('wheelset_offsets_m', 'bogie_offsets_m'))
-    wheelset_offsets = _offsets(check, geometry['wheelset_offsets_m'],
-                                'geometry.wheelset_offsets_m', N_WHEELSETS)
-    bogie_offsets = _offsets(check, geometry['bogie_offsets_m'],
-                             'geometry.bogie_offsets_m', N_BOGIES)
-    sensors = _sensors(check, data['sensors'])
-
+    check_keys(data, allowed=('name',) + _TOP_KEYS, required=_TOP_KEYS, source=source)
+    parts = {key: _section(data[key], key, fields, source=source)
+             for key, fields in _SCHEMA.items()}
+    contact = Contact(**_section(data['contact'], 'contact', _CONTACT_REQUIRED,
+                                 _CONTACT_OPTIONAL, source=source))
+    geometry = check_keys(data['geometry'], allowed=_GEOMETRY_KEYS, required=_GEOMETRY_KEYS,
+                          source=source, section='geometry')
     vehicle = Vehicle(
         name=str(data.get('name', Path(source).stem)),
         car_body=Body(**parts['car_body']),
@@ -179,48 +160,55 @@ def vehicle_from_dict(data: dict, source: str = '<memory>') -> Vehicle:
         primary=Suspension(**parts['primary_suspension']),
         bearing=Suspension(**parts['bearing']),
         contact=contact,
-        wheelset_offsets_m=wheelset_offsets,
-        bogie_offsets_m=bogie_offsets,
-        sensors=sensors,
+        wheelset_offsets_m=_offsets(geometry['wheelset_offsets_m'],
+                                    'geometry.wheelset_offsets_m', N_WHEELSETS, source),
+        bogie_offsets_m=_offsets(geometry['bogie_offsets_m'], 'geometry.bogie_offsets_m',
+                                 N_BOGIES, source),
+        sensors=sensors_from_list(data['sensors'], source),
         source=source,
     )
     for j in (1, 2, 3, 4):
         expected = 1 if j <= 2 else 2
         if vehicle.bogie_of_wheelset(j) != expected:
-            check.fail('geometry', f'wheelset {j} is not nearest to bogie {expected}')
+            fail(source, 'geometry', f'wheelset {j} is not nearest to bogie {expected}')
     return vehicle
 
 
-def _offsets(check: _Checker, values, key: str, count: int) -> Tuple[float, ...]:
+def _offsets(values, key: str, count: int, source: str) -> Tuple[float, ...]:
     if not isinstance(values, list) or len(values) != count:
-        check.fail(key, f'expected a list of {count} numbers')
-    offsets = tuple(check.number(v, f'{key}[{i}]', positive=False) for i, v in enumerate(values))
+        fail(source, key, f'expected a list of {count} numbers')
+    offsets = tuple(check_number(v, key=f'{key}[{i}]', source=source)
+                    for i, v in enumerate(values))
     if any(a <= b for a, b in zip(offsets, offsets[1:])):
-        check.fail(key, 'must decrease strictly (the leading one first, positive forward)')
+        fail(source, key, 'must decrease strictly (the leading one first, positive forward)')
     return offsets
 
 
-def _sensors(check: _Checker, entries) -> Tuple[Sensor, ...]:
+def sensors_from_list(entries, source: str, key: str = 'sensors') -> Tuple[Sensor, ...]:
+    """Validate a list of ``{name, wheelset, side}`` sensors: 1 to 8, distinct names and boxes.
+
+    The vehicle file's ``sensors:`` and the node's ``sensor_*`` parameters both come here.
+    """
     if not isinstance(entries, list) or not 1 <= len(entries) <= 2 * N_WHEELSETS:
-        check.fail('sensors', f'expected a list of 1 to {2 * N_WHEELSETS} sensors')
+        fail(source, key, f'expected a list of 1 to {2 * N_WHEELSETS} sensors')
     sensors, seen_names, seen_boxes = [], set(), set()
     for i, entry in enumerate(entries):
-        key = f'sensors[{i}]'
-        check.mapping(entry, key, ('name', 'wheelset', 'side'))
-        name, wheelset, side = entry['name'], entry['wheelset'], entry['side']
+        where = f'{key}[{i}]'
+        check_keys(entry, allowed=_SENSOR_KEYS, required=_SENSOR_KEYS, source=source,
+                   section=where)
+        name = entry['name']
         if not isinstance(name, str) or not name.replace('_', '').isalnum():
-            check.fail(f'{key}.name', f'must be a ROS-name-like string, got {name!r}')
-        if isinstance(wheelset, bool) or wheelset not in range(1, N_WHEELSETS + 1):
-            check.fail(f'{key}.wheelset', f'must be 1..{N_WHEELSETS}, got {wheelset!r}')
-        if side not in SIDES:
-            check.fail(f'{key}.side', f"must be 'left' or 'right', got {side!r}")
+            fail(source, f'{where}.name', f'must be a ROS-name-like string, got {name!r}')
+        wheelset = check_number(entry['wheelset'], key=f'{where}.wheelset', source=source,
+                                low=1, high=N_WHEELSETS, integer=True)
+        side = check_choice(entry['side'], key=f'{where}.side', source=source, choices=SIDES)
         if name in seen_names:
-            check.fail(f'{key}.name', f'duplicate sensor name {name!r}')
+            fail(source, f'{where}.name', f'duplicate sensor name {name!r}')
         if (wheelset, side) in seen_boxes:
-            check.fail(key, f'a second sensor on wheelset {wheelset} {side}')
+            fail(source, where, f'a second sensor on wheelset {wheelset} {side}')
         seen_names.add(name)
         seen_boxes.add((wheelset, side))
-        sensors.append(Sensor(name=name, wheelset=int(wheelset), side=side))
+        sensors.append(Sensor(name=name, wheelset=wheelset, side=side))
     return tuple(sensors)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from ..io.cdr import CDR_HEADER, imu_dtype, odometry_dtype, _read_string
+from ..io import cdr
 
 _STAMP = struct.Struct('<iI')
 _DOUBLE = struct.Struct('<d')
@@ -25,55 +25,22 @@ class ImuDecodeResult(NamedTuple):
     taken: np.ndarray                 # index of each decoded message in the input
     undecodable: int                  # not little-endian CDR, or too short for an Imu
     wrong_frame: int                  # decodable but ``header.frame_id`` is not the expected
-
-
-# After the header the doubles of an Imu are aligned to 8: once the frame id is padded, the
-# message length alone fixes where they are, counted from the end (the layout of imu_dtype).
-_EMPTY_FRAME = imu_dtype('')
-_MIN_IMU_BYTES = _EMPTY_FRAME.itemsize
-_ACCEL_Z_FROM_END = _MIN_IMU_BYTES - (_EMPTY_FRAME.fields['linear_acceleration'][1] + 16)
+    variance_mps2_sq: np.ndarray      # linear_acceleration_covariance[8] (0: not given)
 
 
 def decode_imu_batch(raws: Sequence[bytes], frame_id: str = '') -> ImuDecodeResult:
-    """Stamps and ``linear_acceleration.z`` of serialised Imu messages, vectorised.
+    """Stamps and ``linear_acceleration.z`` of serialised Imu messages.
 
-    Messages are grouped by length (one layout each) and read as one uint8 array per group,
-    ~0.2 us per message. With ``frame_id`` given, messages with another frame id are counted
-    and left out: a miswired sensor must not feed the wrong wheel.
+    Decoded by :func:`cdr.decode_imu_at` (the bag reader's decoder, compiled), ~0.1 us per
+    message. With ``frame_id`` given, messages with another frame id are counted and left
+    out: a miswired sensor must not feed the wrong wheel.
     """
-    stamps, values, taken = [], [], []
-    undecodable = wrong = 0
-    expected = None
-    if frame_id:
-        text = frame_id.encode()
-        expected = np.frombuffer(struct.pack('<I', len(text) + 1) + text + b'\0', np.uint8)
-    by_length: Dict[int, list] = {}
-    for k, raw in enumerate(raws):
-        by_length.setdefault(len(raw), []).append(k)
-    header = np.frombuffer(CDR_HEADER, np.uint8)
-    for length, index in by_length.items():
-        if length < _MIN_IMU_BYTES or (length - 4) % 8:
-            undecodable += len(index)
-            continue
-        blocks = np.frombuffer(b''.join(raws[k] for k in index), np.uint8).reshape(-1, length)
-        ok = (blocks[:, :4] == header).all(axis=1)
-        undecodable += int((~ok).sum())
-        if expected is not None:
-            same = np.zeros(len(index), bool) if 12 + len(expected) > length else \
-                (blocks[:, 12:12 + len(expected)] == expected).all(axis=1)
-            wrong += int((ok & ~same).sum())
-            ok &= same
-        blocks = blocks[ok]
-        taken.append(np.asarray(index)[ok])
-        sec_nsec = blocks[:, 4:12].copy().view('<u4')
-        stamps.append(sec_nsec[:, 0].astype(np.int64) * 1_000_000_000 + sec_nsec[:, 1])
-        at = length - _ACCEL_Z_FROM_END
-        values.append(blocks[:, at:at + 8].copy().view('<f8')[:, 0])
-    if not stamps:
-        return ImuDecodeResult(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, int),
-                               undecodable, wrong)
-    return ImuDecodeResult(np.concatenate(stamps), np.concatenate(values),
-                           np.concatenate(taken), undecodable, wrong)
+    if not len(raws):
+        return ImuDecodeResult(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, int), 0, 0,
+                               np.zeros(0))
+    c = cdr.decode_imu_at(*cdr.joined(raws), frame_id or None)
+    return ImuDecodeResult(c.stamp_ns, c.accel_z_mps2, c.taken, c.undecodable, c.wrong_frame,
+                           c.variance_mps2_sq)
 
 
 class OdometryReader:
@@ -86,13 +53,7 @@ class OdometryReader:
         """Return ``(stamp_ns, distance_m, speed_mps)`` of one serialised Odometry."""
         layout = self._layouts.get(len(raw))
         if layout is None:
-            frame, end = _read_string(raw, 12)
-            child, _ = _read_string(raw, end)
-            dtype = odometry_dtype(frame, child)
-            if dtype.itemsize != len(raw):
-                raise ValueError('not a nav_msgs/msg/Odometry in little-endian CDR')
-            layout = (dtype.fields['position'][1], dtype.fields['linear'][1])
-            self._layouts[len(raw)] = layout
+            layout = self._layouts[len(raw)] = cdr.odometry_offsets(raw)
         sec, nanosec = _STAMP.unpack_from(raw, 4)
         return (sec * 1_000_000_000 + nanosec, _DOUBLE.unpack_from(raw, layout[0])[0],
                 _DOUBLE.unpack_from(raw, layout[1])[0])

@@ -28,14 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.defects import DetectorParams
+from ..analysis.defects import detector_params_from_dict, DetectorParams
 from ..estimation.dkf import warm_up
 from ..errors import UserError
 from ..pipeline.live import EventLog, LiveEstimator
 from ..estimation.params import EstimatorParams, params_from_dict
 from ..analysis.plausibility import IMPLAUSIBLE_EXCESS_DB
 from ..paths import default_vehicle_path
-from ..model.vehicle import load_vehicle, Sensor
+from ..model.discretize import BAND_FRACTION_OF_FS
+from ..model.vehicle import load_vehicle, sensors_from_list
 
 NODE_NAME = 'roughness_node'
 _ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
@@ -117,7 +118,8 @@ class RoughnessNode:
         n.declare_parameter('odom_timeout_s', 1.0, d('samples wait this long for odometry'))
         n.declare_parameter('sampling_rate_hz', 1000.0, d('nominal axle-box sampling rate'))
         n.declare_parameter('max_speed_mps', 20.0,
-                            d('line speed; sets the band\'s short end: v_max / (0.32 fs)'))
+                            d('line speed; sets the band\'s short end: v_max / '
+                              f'({BAND_FRACTION_OF_FS} fs)'))
         n.declare_parameter('r_mps2_sq', -1.0, d('measurement noise (m/s^2)^2; -1: default'))
         n.declare_parameter('shortest_wavelength_m', 0.0, d('band short end; 0: from speed'))
         n.declare_parameter('processing_period_s', 0.05, d('how often buffered samples run'))
@@ -141,15 +143,9 @@ class RoughnessNode:
         return replace(params, shortest_wavelength_m=shortest if shortest > 0 else None)
 
     def _detector_params(self) -> DetectorParams:
-        values = {}
-        for f in fields(DetectorParams):
-            value = self.node.get_parameter(f'detector.{f.name}').value
-            if isinstance(value, (list, tuple)):
-                value = tuple(float(v) for v in value)
-            elif isinstance(value, (int, float)) and value <= 0:
-                raise UserError(f'{NODE_NAME}: detector.{f.name}: must be > 0, got {value}')
-            values[f.name] = value
-        return DetectorParams(**values)
+        values = {f.name: self.node.get_parameter(f'detector.{f.name}').value
+                  for f in fields(DetectorParams)}
+        return detector_params_from_dict(values, source=f'{NODE_NAME} parameters')
 
     def _vehicle(self):
         value = self.node.get_parameter('vehicle_file').value
@@ -163,15 +159,9 @@ class RoughnessNode:
         if len(wheelsets) != len(names) or len(sides) != len(names):
             raise UserError(f'{NODE_NAME}: sensor_names, sensor_wheelsets and sensor_sides '
                             'must have the same length')
-        sensors = []
-        for name, wheelset, side in zip(names, wheelsets, sides):
-            if wheelset not in (1, 2, 3, 4):
-                raise UserError(f'{NODE_NAME}: sensor {name}: wheelset must be 1..4, '
-                                f'got {wheelset}')
-            if side not in ('left', 'right'):
-                raise UserError(f"{NODE_NAME}: sensor {name}: side must be 'left' or 'right', "
-                                f'got {side!r}')
-            sensors.append(Sensor(name, int(wheelset), side))
+        entries = [{'name': n, 'wheelset': w, 'side': s}
+                   for n, w, s in zip(names, wheelsets, sides)]
+        sensors = sensors_from_list(entries, f'{NODE_NAME} parameters', key='sensor')
         return replace(vehicle, sensors=tuple(sensors))
 
     def _final_distance_m(self) -> float:
@@ -250,7 +240,9 @@ class RoughnessNode:
             self.bad_messages += decoded.undecodable
             self.wrong_frame[i] += decoded.wrong_frame
             arrival_s = np.array(received_ns, dtype=float)[decoded.taken] * 1e-9
-            self.live.add_imu_batch(i, decoded.stamp_ns, decoded.accel_z_mps2, arrival_s)
+            variance = float(decoded.variance_mps2_sq[0]) if len(decoded.taken) else None
+            self.live.add_imu_batch(i, decoded.stamp_ns, decoded.accel_z_mps2, arrival_s,
+                                    variance)
 
     def _advertise(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -290,15 +282,29 @@ class RoughnessNode:
                 f'{defect.depth_m * 1e3:.2f} mm deep, score {defect.score:.2f}')
 
     def _diagnostics(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-        from .conversions import status
+        """Publish ``/diagnostics`` (inputs, odometry, filter) and log what changed."""
+        from diagnostic_msgs.msg import DiagnosticArray
         h = self.live.health
         previous = self._last_diag or {'received': list(h.received), 'odom': 0}
         rates = [a - b for a, b in zip(h.received, previous['received'])]
         odom_rate = h.odometry_received - previous['odom']
         self._last_diag = {'received': list(h.received), 'odom': h.odometry_received}
-        nominal = self.live.fs_hz
-        statuses = []
+        silent = self.live.odometry_silent()
+        est = self.live.estimator
+        stopped = bool(est.odometry.v_mps.size and est.odometry.v_mps[-1]
+                       < self.live.params.min_speed_mps)
+        implausible = self.live.implausible_rails()
+        array = DiagnosticArray()
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        array.status = (self._input_statuses(rates) + [self._odometry_status(odom_rate, silent),
+                        self._filter_status(stopped, implausible)])
+        self.pub_diag.publish(array)
+        self._log_events(silent, stopped, implausible)
+
+    def _input_statuses(self, rates) -> list:
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import status
+        h, nominal, statuses = self.live.health, self.live.fs_hz, []
         for i, sensor in enumerate(self.vehicle.sensors):
             low = rates[i] < 0.9 * nominal
             level = DiagnosticStatus.WARN if low else DiagnosticStatus.OK
@@ -310,21 +316,27 @@ class RoughnessNode:
                  'late': h.late[i], 'duplicates': h.duplicates[i],
                  'lost in transport': self.lost[i], 'wrong frame id': self.wrong_frame[i]},
                 hardware_id=sensor.name))
-        silent = self.live.odometry_silent()
-        statuses.append(status(
+        return statuses
+
+    def _odometry_status(self, odom_rate: int, silent: bool):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import status
+        h = self.live.health
+        return status(
             f'{NODE_NAME}: odometry', DiagnosticStatus.WARN if silent else DiagnosticStatus.OK,
             'No odometry' if silent else 'OK',
             {'Actual frequency (Hz)': float(odom_rate), 'late': h.odometry_late,
-             'dropped samples waiting for odometry': h.dropped_no_odometry}))
-        est = self.live.estimator
+             'dropped samples waiting for odometry': h.dropped_no_odometry})
+
+    def _filter_status(self, stopped: bool, implausible):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import status
+        h, est = self.live.health, self.live.estimator
         latencies = np.array(h.latencies_s[-200:]) if h.latencies_s else np.zeros(1)
-        stopped = bool(est.odometry.v_mps.size and est.odometry.v_mps[-1]
-                       < self.live.params.min_speed_mps)
-        implausible = self.live.implausible_rails()
         excess = {f'{rail} rail: worst band above ISO 3095, recent sections (dB)':
                   ', '.join(f'{e:.0f}' for e in monitor.excess_db)
                   for rail, monitor in sorted(self.live.levels.items())}
-        statuses.append(status(
+        return status(
             f'{NODE_NAME}: filter',
             DiagnosticStatus.WARN if implausible else DiagnosticStatus.OK,
             ('roughness implausibly high: check the vehicle file and the track'
@@ -335,11 +347,10 @@ class RoughnessNode:
              'resets (time jumps)': h.resets_time_jump, 'bins published': h.bins_published,
              'defects': h.defects, 'latency p50 (s)': float(np.percentile(latencies, 50)),
              'latency p99 (s)': float(np.percentile(latencies, 99)),
-             'undecodable messages': self.bad_messages}))
-        array = DiagnosticArray()
-        array.header.stamp = self.node.get_clock().now().to_msg()
-        array.status = statuses
-        self.pub_diag.publish(array)
+             'undecodable messages': self.bad_messages})
+
+    def _log_events(self, silent: bool, stopped: bool, implausible) -> None:
+        h, est = self.live.health, self.live.estimator
         counters = {
             'samples late or out of order, dropped': sum(h.late),
             'duplicated samples, dropped': sum(h.duplicates),

@@ -14,7 +14,8 @@ import threading
 import time
 from typing import Dict, Iterator, List, NamedTuple, Optional, Sequence
 
-from ..io.bag import _mcap_files, TopicData, write_bag
+from ..io.bag import TopicData, write_bag
+from ..io.mcap_stream import BagStream
 from ..errors import UserError
 from .transport import use_packaged_profile
 
@@ -26,27 +27,25 @@ def message_class(type_name: str):
 
 
 def _messages(bag_dir):
-    """(log_time_ns, topic, type, raw bytes) in log-time order, from every file of the bag."""
-    from mcap.reader import make_reader
-    for path in _mcap_files(Path(bag_dir)):
-        with open(path, 'rb') as stream:
-            for schema, channel, message in make_reader(stream).iter_messages(
-                    log_time_order=True):
-                yield message.log_time, channel.topic, schema.name, message.data
+    """(log_time_ns, topic, type, raw bytes) in log-time order, from every file of the bag.
+
+    Through :class:`BagStream`'s chunk walk: multi-file bags, folders without
+    ``metadata.yaml``, bare ``.mcap`` files and files cut short replay too.
+    """
+    stream = BagStream(bag_dir)
+    for warning in stream.warnings:                  # a file cut short: what is recovered
+        print(f'replay: {warning}', file=sys.stderr)
+    told = len(stream.warnings)
+    types = stream.topic_types
+    for message in stream.messages():
+        yield message.log_time_ns, message.topic, types.get(message.topic, ''), message.data
+    for warning in stream.warnings[told:]:           # chunks skipped on the way
+        print(f'replay: {warning}', file=sys.stderr)
 
 
 def _topics(bag_dir) -> Dict[str, str]:
-    """Topic -> type name of every channel of the bag, from the files' summaries."""
-    from mcap.reader import make_reader
-    found: Dict[str, str] = {}
-    for path in _mcap_files(Path(bag_dir)):
-        with open(path, 'rb') as stream:
-            summary = make_reader(stream).get_summary()
-        if summary is None:
-            raise UserError(f'{path}: MCAP file without a summary (not finished?)')
-        for channel in summary.channels.values():
-            found[channel.topic] = summary.schemas[channel.schema_id].name
-    return found
+    """Topic -> type name of every channel of the bag."""
+    return dict(BagStream(bag_dir).topic_types)
 
 
 def _prefetched(bag_dir, batch: int = 500, ahead: int = 40) -> Iterator[list]:
@@ -59,6 +58,16 @@ def _prefetched(bag_dir, batch: int = 500, ahead: int = 40) -> Iterator[list]:
     """
     batches: 'queue.Queue' = queue.Queue(maxsize=ahead)
     failure = []
+    stop = threading.Event()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                batches.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
 
     def read() -> None:
         try:
@@ -66,16 +75,24 @@ def _prefetched(bag_dir, batch: int = 500, ahead: int = 40) -> Iterator[list]:
             for message in _messages(bag_dir):
                 chunk.append(message)
                 if len(chunk) >= batch:
-                    batches.put(chunk)
+                    if not put(chunk):
+                        return
                     chunk = []
-            batches.put(chunk)
+            put(chunk)
         except Exception as exc:  # noqa: BLE001 - handed to the publishing thread
             failure.append(exc)
         finally:
-            batches.put(None)
-    threading.Thread(target=read, name='replay-reader', daemon=True).start()
-    while (chunk := batches.get()) is not None:
-        yield chunk
+            put(None)
+    reader = threading.Thread(target=read, name='replay-reader', daemon=True)
+    reader.start()
+    try:
+        while (chunk := batches.get()) is not None:
+            yield chunk
+    finally:
+        # Stopped early (Ctrl-C, max loops): end the reader before the interpreter does; a
+        # daemon thread ended inside numpy's C++ code at exit aborts the process.
+        stop.set()
+        reader.join(timeout=5.0)
     if failure:
         raise failure[0]
 
@@ -100,6 +117,32 @@ class ReplayStats(NamedTuple):
 
     sent: int
     max_late_s: float
+
+
+def _publish_once(bag_dir, publishers, clock_pub, rate: float, stats: dict) -> None:
+    """Publish the bag once at its timing; counts into ``stats`` (kept on Ctrl-C)."""
+    from rosgraph_msgs.msg import Clock
+    start_wall, start_bag, next_clock = time.monotonic(), None, 0
+    for chunk in _prefetched(bag_dir):
+        for log_time, topic, _, data in chunk:
+            publisher = publishers.get(topic)
+            if publisher is None:
+                continue
+            if start_bag is None:
+                start_bag, start_wall = log_time, time.monotonic()
+            due = start_wall + (log_time - start_bag) * 1e-9 / rate
+            delay = due - time.monotonic()
+            if delay > 0.002:
+                time.sleep(delay)
+            else:
+                stats['max_late_s'] = max(stats['max_late_s'], -delay)
+            if clock_pub is not None and log_time >= next_clock:
+                msg = Clock()
+                msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
+                clock_pub.publish(msg)
+                next_clock = log_time + 10_000_000
+            publisher.publish(bytes(data))
+            stats['sent'] += 1
 
 
 def replay(bag_dir, rate: float = 1.0, loop: bool = False, clock: bool = True,
@@ -130,31 +173,11 @@ def replay(bag_dir, rate: float = 1.0, loop: bool = False, clock: bool = True,
     publishers = {topic: node.create_publisher(message_class(kind), topic, qos)
                   for topic, kind in types.items()}
     clock_pub = node.create_publisher(Clock, '/clock', 10) if clock else None
-    sent, loops, max_late_s = 0, 0, 0.0
+    stats, loops = {'sent': 0, 'max_late_s': 0.0}, 0
     try:
         _wait_for_subscribers(list(publishers.values()), discovery_s)
         while True:
-            start_wall, start_bag, next_clock = time.monotonic(), None, 0
-            for chunk in _prefetched(bag_dir):
-                for log_time, topic, _, data in chunk:
-                    publisher = publishers.get(topic)
-                    if publisher is None:
-                        continue
-                    if start_bag is None:
-                        start_bag, start_wall = log_time, time.monotonic()
-                    due = start_wall + (log_time - start_bag) * 1e-9 / rate
-                    delay = due - time.monotonic()
-                    if delay > 0.002:
-                        time.sleep(delay)
-                    else:
-                        max_late_s = max(max_late_s, -delay)
-                    if clock_pub is not None and log_time >= next_clock:
-                        msg = Clock()
-                        msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1_000_000_000)
-                        clock_pub.publish(msg)
-                        next_clock = log_time + 10_000_000
-                    publisher.publish(bytes(data))
-                    sent += 1
+            _publish_once(bag_dir, publishers, clock_pub, rate, stats)
             loops += 1
             if not loop or (max_loops and loops >= max_loops):
                 break
@@ -167,7 +190,7 @@ def replay(bag_dir, rate: float = 1.0, loop: bool = False, clock: bool = True,
         if own:
             node.destroy_node()
             rclpy.try_shutdown()
-    return ReplayStats(sent, max_late_s)
+    return ReplayStats(stats['sent'], stats['max_late_s'])
 
 
 def record(out_dir, topics: Sequence[str], duration_s: float = 0.0,

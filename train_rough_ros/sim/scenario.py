@@ -9,11 +9,13 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
+from ..checks import check_bool, check_choice, check_keys, check_number, fail
 from ..errors import UserError
-from ..paths import config_path
 from ..io.yamlio import load_yaml
-from .track import Defect, RAILS
-from .truth import FlexibleTrack
+from ..model.linear import Track
+from ..model.track_file import load_track, track_from_dict
+from ..paths import config_path
+from .rails import DEFECT_KINDS, Defect, RAILS
 
 SPEED_PROFILES = ('constant', 'ramp', 'sinusoidal', 'stop_and_go')
 
@@ -114,7 +116,7 @@ class Scenario:
     longest_wavelength_m: float = 3.0
     shortest_wavelength_m: float = 0.01
     defects: Tuple[Defect, ...] = ()
-    track: Optional[FlexibleTrack] = None
+    track: Optional[Track] = None
     sensors: Sensors = field(default_factory=Sensors)
     odometry: Odometry = field(default_factory=Odometry)
     internal_rate_hz: float = 20000.0
@@ -142,57 +144,53 @@ class Scenario:
         return data
 
 
-_SIMPLE = {
-    'name': str, 'description': str, 'vehicle': str, 'length_m': float,
-    'start_chainage_m': float, 'level_offset_db': float, 'random_roughness': bool,
-    'roughness_seed': int,
-    'run_in_m': float, 'longest_wavelength_m': float, 'shortest_wavelength_m': float,
-    'internal_rate_hz': float, 'wheel_envelope': bool, 'profile_dx_m': float,
-    'truth_dx_m': float, 'noise_seed': int, 'start_time_unix_s': float,
+_POSITIVE = dict(low=0.0, low_open=True)
+_NONNEGATIVE = dict(low=0.0)
+_SIGNED: dict = {}
+_SEED = dict(low=0, integer=True)
+_TEXT = ('name', 'description', 'vehicle')
+_FLAGS = ('random_roughness', 'wheel_envelope')
+# The range of every number of a scenario, by section ('' is the top level).
+_NUMBERS = {
+    '': {'length_m': _POSITIVE, 'start_chainage_m': _SIGNED, 'level_offset_db': _SIGNED,
+         'roughness_seed': _SEED, 'run_in_m': _NONNEGATIVE, 'longest_wavelength_m': _POSITIVE,
+         'shortest_wavelength_m': _POSITIVE,
+         'internal_rate_hz': dict(low=10000.0),        # the stiff contact needs a fine step
+         'profile_dx_m': _POSITIVE, 'truth_dx_m': _POSITIVE, 'noise_seed': _SEED,
+         'start_time_unix_s': _NONNEGATIVE},
+    'speed': {'speed_mps': _POSITIVE, 'end_speed_mps': _NONNEGATIVE,
+              'amplitude_mps': _NONNEGATIVE, 'period_s': _POSITIVE, 'stop_at_m': _NONNEGATIVE,
+              'stop_duration_s': _NONNEGATIVE, 'accel_mps2': _POSITIVE},
+    'sensors': {'rate_hz': dict(low=500.0, high=10000.0), 'aa_cutoff_hz': _POSITIVE,
+                'aa_order': dict(low=1, integer=True), 'noise_std_mps2': _NONNEGATIVE,
+                'bias_std_mps2': _NONNEGATIVE, 'gain_error_std': _NONNEGATIVE},
+    'odometry': {'rate_hz': _POSITIVE, 'scale_error': dict(low=-1.0, low_open=True)},
+    'defects': {'chainage_m': _SIGNED, 'depth_m': _POSITIVE, 'length_m': _POSITIVE},
 }
-_NONNEGATIVE = {'start_chainage_m', 'run_in_m', 'start_time_unix_s', 'roughness_seed',
-                'noise_seed'}
-_SIGNED = {'level_offset_db', 'start_chainage_m'}
-_POSITIVE = {'rate_hz', 'speed_mps', 'period_s', 'accel_mps2', 'aa_order'}
+_SECTIONS = {'speed': SpeedProfile, 'sensors': Sensors, 'odometry': Odometry}
+_DEFECT_KEYS = ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'peak')
 
 
-def _value(source: str, key: str, value, kind):
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise UserError(f'{source}: {key}: must be true or false, got {value!r}')
-        return value
-    if kind is str:
-        return str(value)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise UserError(f'{source}: {key}: must be a number, got {value!r}')
-    return kind(value)
+def _number(value, key: str, source: str, section: str = ''):
+    name = key.rsplit('.', 1)[-1]
+    return check_number(value, key=key, source=source, **_NUMBERS[section][name])
 
 
 def _section(source: str, key: str, data, cls):
+    """Validate the mapping of one section (``speed``, ``sensors``, ``odometry``)."""
     if data is None:
         return cls()
-    if not isinstance(data, dict):
-        raise UserError(f'{source}: {key}: expected a mapping')
-    known = cls.__dataclass_fields__
+    fields = cls.__dataclass_fields__
+    check_keys(data, allowed=tuple(fields), source=source, section=key)
     values = {}
     for name, value in data.items():
-        if name not in known:
-            raise UserError(f'{source}: {key}.{name}: unknown key')
-        kind = known[name].type
         if name == 'kind':
-            if value not in SPEED_PROFILES:
-                raise UserError(f'{source}: {key}.kind: must be one of {SPEED_PROFILES}')
-            values[name] = value
-            continue
-        if value is None:
-            values[name] = None
-            continue
-        number = _value(source, f'{key}.{name}', value, int if kind is int else float)
-        if name != 'scale_error' and number < 0:
-            raise UserError(f'{source}: {key}.{name}: must be >= 0, got {number:g}')
-        if number == 0 and (name in _POSITIVE or name.endswith(('_kg', '_n_per_m'))):
-            raise UserError(f'{source}: {key}.{name}: must be > 0')
-        values[name] = number
+            values[name] = check_choice(value, key=f'{key}.kind', source=source,
+                                        choices=SPEED_PROFILES)
+        elif value is None and fields[name].default is None:
+            values[name] = None                        # optional: its default rule applies
+        else:
+            values[name] = _number(value, f'{key}.{name}', source, key)
     return cls(**values)
 
 
@@ -200,68 +198,66 @@ def _defects(source: str, entries) -> Tuple[Defect, ...]:
     if entries is None:
         return ()
     if not isinstance(entries, list):
-        raise UserError(f'{source}: defects: expected a list')
+        fail(source, 'defects', 'expected a list')
     defects = []
     for i, entry in enumerate(entries):
         key = f'defects[{i}]'
-        if not isinstance(entry, dict):
-            raise UserError(f'{source}: {key}: expected a mapping')
-        unknown = set(entry) - {'chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'peak'}
-        if unknown:
-            raise UserError(f'{source}: {key}.{sorted(unknown)[0]}: unknown key')
-        for name in ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m'):
-            if name not in entry:
-                raise UserError(f'{source}: {key}.{name}: missing')
-        if entry['rail'] not in RAILS:
-            raise UserError(f"{source}: {key}.rail: must be 'left' or 'right'")
-        if entry['kind'] not in ('weld', 'squat'):
-            raise UserError(f"{source}: {key}.kind: must be 'weld' or 'squat'")
-        depth = _value(source, f'{key}.depth_m', entry['depth_m'], float)
-        length = _value(source, f'{key}.length_m', entry['length_m'], float)
-        if depth <= 0 or length <= 0:
-            raise UserError(f'{source}: {key}: depth_m and length_m must be > 0')
-        defects.append(Defect(chainage_m=_value(source, f'{key}.chainage_m',
-                                                entry['chainage_m'], float),
-                              rail=entry['rail'], kind=entry['kind'], depth_m=depth,
-                              length_m=length, peak=bool(entry.get('peak', False))))
+        check_keys(entry, allowed=_DEFECT_KEYS, required=_DEFECT_KEYS[:-1], source=source,
+                   section=key)
+        numbers = {name: _number(entry[name], f'{key}.{name}', source, 'defects')
+                   for name in _NUMBERS['defects']}
+        defects.append(Defect(
+            **numbers, rail=check_choice(entry['rail'], key=f'{key}.rail', source=source,
+                                         choices=RAILS),
+            kind=check_choice(entry['kind'], key=f'{key}.kind', source=source,
+                              choices=DEFECT_KINDS),
+            peak=check_bool(entry.get('peak', False), key=f'{key}.peak', source=source)))
     return tuple(sorted(defects, key=lambda d: d.chainage_m))
+
+
+def _track(source: str, value) -> Optional[Track]:
+    """Read ``track:``: false or absent (rigid), true (the default track), a mapping, a name."""
+    if value is None or value is False:
+        return None
+    if value is True:
+        return Track()
+    if isinstance(value, str):
+        return load_track(value)
+    return track_from_dict(value, source)
+
+
+def _top_level(source: str, data: dict) -> dict:
+    """Validate the top-level scalars of a scenario (text, flags, numbers)."""
+    values = {}
+    for key, value in data.items():
+        if key in _TEXT:
+            values[key] = str(value)
+        elif key in _FLAGS:
+            values[key] = check_bool(value, key=key, source=source)
+        elif key in _NUMBERS['']:
+            values[key] = _number(value, key, source)
+    values.setdefault('description', '')
+    return values
 
 
 def scenario_from_dict(data: dict, source: str = '<memory>') -> Scenario:
     """Validate a parsed scenario file."""
-    allowed = set(_SIMPLE) | {'speed', 'defects', 'track', 'sensors', 'odometry'}
-    for key in data:
-        if key not in allowed:
-            raise UserError(f'{source}: {key}: unknown key')
-    for key in ('name', 'vehicle', 'length_m', 'speed'):
-        if key not in data:
-            raise UserError(f'{source}: {key}: missing')
-    values = {}
-    for key, kind in _SIMPLE.items():
-        if key in data:
-            values[key] = _value(source, key, data[key], kind)
-            if kind in (int, float) and key not in _SIGNED and values[key] < 0:
-                raise UserError(f'{source}: {key}: must be >= 0, got {values[key]:g}')
-            if kind in (int, float) and key not in _NONNEGATIVE | _SIGNED and values[key] == 0:
-                raise UserError(f'{source}: {key}: must be > 0')
-    values.setdefault('description', '')
-    track = data.get('track')
-    if track is not None and track is not False:
-        track = _section(source, 'track', track if isinstance(track, dict) else {},
-                         FlexibleTrack)
-    else:
-        track = None
+    check_keys(data, allowed=_TEXT + _FLAGS + tuple(_NUMBERS['']) + tuple(_SECTIONS)
+               + ('defects', 'track'), required=('name', 'vehicle', 'length_m', 'speed'),
+               source=source)
     scenario = Scenario(
-        **values, speed=_section(source, 'speed', data['speed'], SpeedProfile),
-        defects=_defects(source, data.get('defects')), track=track,
-        sensors=_section(source, 'sensors', data.get('sensors'), Sensors),
-        odometry=_section(source, 'odometry', data.get('odometry'), Odometry), source=source)
-    if scenario.internal_rate_hz < 10000:
-        raise UserError(f'{source}: internal_rate_hz: must be >= 10000 (stiff contact)')
-    if not 500 <= scenario.sensors.rate_hz <= 10000:
-        raise UserError(f'{source}: sensors.rate_hz: must be within 500..10000 Hz')
+        **_top_level(source, data), defects=_defects(source, data.get('defects')),
+        track=_track(source, data.get('track')), source=source,
+        **{key: _section(source, key, data.get(key), cls) for key, cls in _SECTIONS.items()})
+    speed = scenario.speed
+    if speed.kind == 'sinusoidal' and speed.amplitude_mps >= speed.speed_mps:
+        fail(source, 'speed.amplitude_mps', 'must be < speed.speed_mps (the train would stop), '
+             f'got {speed.amplitude_mps:g}')
+    if scenario.shortest_wavelength_m >= scenario.longest_wavelength_m:
+        fail(source, 'shortest_wavelength_m', 'must be < longest_wavelength_m')
     if scenario.sensors.cutoff_hz >= 0.5 * scenario.sensors.rate_hz:
-        raise UserError(f'{source}: sensors.aa_cutoff_hz: must be below Nyquist')
+        fail(source, 'sensors.aa_cutoff_hz', 'must be below Nyquist '
+             f'({0.5 * scenario.sensors.rate_hz:g} Hz), got {scenario.sensors.cutoff_hz:g}')
     return scenario
 
 

@@ -11,9 +11,9 @@ from typing import Callable, Dict, List, Optional, Tuple
 import numpy as np
 from scipy import signal
 
-from ..model.vehicle import GRAVITY_MPS2, Vehicle, load_vehicle
+from ..model.vehicle import GRAVITY_MPS2, Vehicle, load_vehicle, rail_of_wheel
 from .scenario import Scenario
-from .track import RailProfiles, make_rails
+from .rails import RAILS, RailProfiles, make_rails
 from .truth import TruthIntegrator, build_truth_system
 
 CHUNK_S = 1.0
@@ -68,59 +68,75 @@ def _anti_alias(sensors, internal_rate_hz: float):
                          output='sos')
 
 
-def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
-             progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
-    """Simulate ``scenario`` (with its vehicle file unless ``vehicle`` is given)."""
-    vehicle = vehicle or load_vehicle(scenario.vehicle_path())
+@dataclass
+class _Motion:
+    """The run on the integrator's half-step grid: time, speed and distance travelled."""
+
+    decimation: int          # internal steps per output sample
+    internal_hz: float
+    n_out: int               # output samples
+    t_half_s: np.ndarray
+    v_half_mps: np.ndarray
+    d_half_m: np.ndarray
+
+
+def _motion(scenario: Scenario) -> _Motion:
+    """Speed profile on the half-step grid; distance by trapezoidal integration."""
     fs = scenario.sensors.rate_hz
     decimation = int(np.ceil(scenario.internal_rate_hz / fs))
     internal_hz = decimation * fs
     h = 1.0 / internal_hz
     duration = scenario.speed.duration_for(scenario.length_m)
     n_out = int(np.floor(duration * fs)) + 1
-    offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)        # wheel order
-    rail_of_wheel = np.tile([0, 1], 4)
-
-    # Distance on the half-step grid; trapezoidal integration of the speed profile.
-    n_half = 2 * decimation * n_out + 1
-    t_half = np.arange(n_half) * (h / 2)
+    t_half = np.arange(2 * decimation * n_out + 1) * (h / 2)
     v_half = scenario.speed.speed_at(t_half, duration)
     d_half = np.concatenate([[0.0], np.cumsum(0.5 * (v_half[1:] + v_half[:-1]) * (h / 2))])
+    return _Motion(decimation, internal_hz, n_out, t_half, v_half, d_half)
 
-    x0 = scenario.start_chainage_m + offsets.min() - 5.0
-    x1 = scenario.start_chainage_m + d_half[-1] + offsets.max() + 5.0
-    rails = make_rails(x0, x1, scenario.profile_dx_m, scenario.level_offset_db,
-                       scenario.defects, scenario.roughness_seed,
-                       run_in_start_m=scenario.start_chainage_m + offsets.max(),
-                       run_in_length_m=scenario.run_in_m,
-                       wheel_radius_m=vehicle.contact.wheel_radius_m,
-                       envelope=scenario.wheel_envelope,
-                       longest_m=scenario.longest_wavelength_m,
-                       shortest_m=scenario.shortest_wavelength_m,
-                       random=scenario.random_roughness)
+
+def _rails(scenario: Scenario, vehicle: Vehicle, offsets_m: np.ndarray,
+           motion: _Motion) -> RailProfiles:
+    """Both rails over the stretch every wheel covers, with 5 m to spare at either end."""
+    x0 = scenario.start_chainage_m + offsets_m.min() - 5.0
+    x1 = scenario.start_chainage_m + motion.d_half_m[-1] + offsets_m.max() + 5.0
+    return make_rails(x0, x1, scenario.profile_dx_m, scenario.level_offset_db,
+                      scenario.defects, scenario.roughness_seed,
+                      run_in_start_m=scenario.start_chainage_m + offsets_m.max(),
+                      run_in_length_m=scenario.run_in_m,
+                      wheel_radius_m=vehicle.contact.wheel_radius_m,
+                      envelope=scenario.wheel_envelope,
+                      longest_m=scenario.longest_wavelength_m,
+                      shortest_m=scenario.shortest_wavelength_m,
+                      random=scenario.random_roughness)
+
+
+def _run_truth(scenario: Scenario, vehicle: Vehicle, rails: RailProfiles, motion: _Motion,
+               offsets_m: np.ndarray, progress):
+    """Integrate the truth model chunk by chunk; sense the axle boxes through the AA filter.
+
+    Returns the specific force (n_out, 8) at the sensor rate, each wheel's smallest contact
+    force (8,), its count of steps off the rail (8,) and where they were.
+    """
+    fs, decimation = scenario.sensors.rate_hz, motion.decimation
+    rail_row = [RAILS.index(rail_of_wheel(w)) for w in range(8)]    # row of rails.contact_m
     slope = np.gradient(rails.contact_m, rails.dx_m, axis=1)
-
-    system = build_truth_system(vehicle, scenario.track)
-    integrator = TruthIntegrator(system, internal_hz)
-    sos = _anti_alias(scenario.sensors, internal_hz)
+    integrator = TruthIntegrator(build_truth_system(vehicle, scenario.track), motion.internal_hz)
+    sos = _anti_alias(scenario.sensors, motion.internal_hz)
     # Start the filter in its steady state at rest (reading +g), as a sensor long switched on.
     zi = np.repeat(signal.sosfilt_zi(sos)[:, :, None], 8, axis=2) * GRAVITY_MPS2
-
-    accel = np.empty((n_out, 8))
-    force_min = np.full(8, np.inf)
-    lost = np.zeros(8)
+    accel = np.empty((motion.n_out, 8))
+    force_min, lost = np.full(8, np.inf), np.zeros(8)
     lost_at_m: List[List[np.ndarray]] = [[] for _ in range(8)]
     chunk = int(CHUNK_S * fs)
-    for start in range(0, n_out, chunk):
-        stop = min(start + chunk, n_out)
+    for start in range(0, motion.n_out, chunk):
+        stop = min(start + chunk, motion.n_out)
         i0, i1 = 2 * decimation * start, 2 * decimation * stop
-        x_w = scenario.start_chainage_m + d_half[i0:i1 + 1, None] + offsets[None, :]
-        r_half = np.empty_like(x_w)
-        rd_half = np.empty_like(x_w)
+        x_w = scenario.start_chainage_m + motion.d_half_m[i0:i1 + 1, None] + offsets_m[None, :]
+        r_half, rd_half = np.empty_like(x_w), np.empty_like(x_w)
         for w in range(8):
-            r_half[:, w] = np.interp(x_w[:, w], rails.x_m, rails.contact_m[rail_of_wheel[w]])
+            r_half[:, w] = np.interp(x_w[:, w], rails.x_m, rails.contact_m[rail_row[w]])
             rd_half[:, w] = np.interp(x_w[:, w], rails.x_m,
-                                      slope[rail_of_wheel[w]]) * v_half[i0:i1 + 1]
+                                      slope[rail_row[w]]) * motion.v_half_mps[i0:i1 + 1]
         acc, lam, _ = integrator.run(r_half, rd_half)
         off = lam <= 0.0
         lost += off.sum(axis=0)
@@ -130,8 +146,21 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
         specific_force, zi = signal.sosfilt(sos, acc + GRAVITY_MPS2, axis=0, zi=zi)
         accel[start:stop] = specific_force[::decimation]
         if progress:
-            progress(stop / n_out)
+            progress(stop / motion.n_out)
+    return accel, force_min, lost, lost_at_m
 
+
+def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
+             progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
+    """Simulate ``scenario`` (with its vehicle file unless ``vehicle`` is given)."""
+    vehicle = vehicle or load_vehicle(scenario.vehicle_path())
+    fs = scenario.sensors.rate_hz
+    motion = _motion(scenario)
+    offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)        # wheel order
+    rails = _rails(scenario, vehicle, offsets, motion)
+    accel, force_min, lost, lost_at_m = _run_truth(scenario, vehicle, rails, motion, offsets,
+                                                   progress)
+    n_out = motion.n_out
     rng = np.random.default_rng(scenario.noise_seed)
     sensors = scenario.sensors
     boxes = [s.axle_box_index for s in vehicle.sensors]
@@ -142,9 +171,9 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
 
     odo = scenario.odometry
     t_odom = np.arange(0.0, (n_out - 1) / fs + 1e-9, 1.0 / odo.rate_hz)
-    d_odom = np.interp(t_odom, t_half, d_half)
-    v_odom = np.interp(t_odom, t_half, v_half)
-    steps = n_out * decimation
+    d_odom = np.interp(t_odom, motion.t_half_s, motion.d_half_m)
+    v_odom = np.interp(t_odom, motion.t_half_s, motion.v_half_mps)
+    steps = n_out * motion.decimation
     return SimulationResult(
         scenario=scenario, vehicle=vehicle, rails=rails, imu_time_s=np.arange(n_out) / fs,
         accel_mps2=measured, noise_variance_mps2_sq=sensors.noise_std_mps2 ** 2, bias_mps2=bias,

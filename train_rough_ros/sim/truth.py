@@ -19,12 +19,7 @@ import numpy as np
 
 from ..model import linear as mdl
 from ..jit import njit
-from ..model.vehicle import GRAVITY_MPS2, Vehicle
-
-
-# The flexible track (rail mass on a pad, sleeper on ballast under each wheel) is described
-# and assembled as in the filter's optional track model; the truth adds the nonlinear contact.
-FlexibleTrack = mdl.Track
+from ..model.vehicle import GRAVITY_MPS2, SIDES, Vehicle
 
 
 @dataclass(frozen=True)
@@ -47,8 +42,13 @@ class TruthSystem:
     n_vehicle_dofs: int
 
 
-def build_truth_system(vehicle: Vehicle, track: Optional[FlexibleTrack] = None) -> TruthSystem:
-    """Assemble the truth system of ``vehicle`` on rigid (``track=None``) or flexible track."""
+def build_truth_system(vehicle: Vehicle, track: Optional[mdl.Track] = None) -> TruthSystem:
+    """Assemble the truth system of ``vehicle`` on rigid (``track=None``) or flexible track.
+
+    The flexible track (rail mass on a pad, sleeper on ballast under each wheel) is the filter's
+    optional track model, :class:`~train_rough_ros.model.linear.Track`, assembled alike
+    (:func:`~train_rough_ros.model.linear.with_track`); the truth adds the nonlinear contact.
+    """
     K, C = mdl.suspension_matrices(vehicle)
     m = np.diag(mdl.mass_matrix(vehicle)).copy()
     f_g = mdl.gravity_force_n(vehicle)
@@ -57,7 +57,7 @@ def build_truth_system(vehicle: Vehicle, track: Optional[FlexibleTrack] = None) 
     if track is not None:
         K, C, G, m = mdl.with_track(K, C, G, m, track)
         f_g = np.concatenate([f_g, -GRAVITY_MPS2 * m[n_v:]])
-    boxes = np.array([mdl.axle_box_dof(j, s) for j in range(1, 5) for s in ('left', 'right')])
+    boxes = np.array([mdl.axle_box_dof(j, s) for j in range(1, 5) for s in SIDES])
     return TruthSystem(m_kg=m, K=K, C=C, f_gravity_n=f_g, G=G,
                        hertz_constant=vehicle.contact.hertz_constant_n_per_m1p5,
                        contact_damping=vehicle.contact.damping_ns_per_m, box_dofs=boxes,

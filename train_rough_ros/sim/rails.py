@@ -1,5 +1,8 @@
 """Rough rails for the simulator: random profiles, isolated defects, wheel envelopes.
 
+The rail surface of the simulated line; the track structure under it (pads, sleepers,
+ballast) is :class:`train_rough_ros.model.linear.Track`, read by ``model/track_file.py``.
+
 Random profiles follow a 1/3-octave spectrum; the wheel envelope is the profile a wheel of
 finite radius can ride on.
 
@@ -15,9 +18,11 @@ from typing import List, Sequence
 import numpy as np
 
 from ..analysis.spectra import R0_M, iso3095_level_db
+from ..model.vehicle import SIDES
 
 _BAND_WIDTH = 2 ** (1 / 6) - 2 ** (-1 / 6)      # 1/3-octave bandwidth / centre wavenumber
-RAILS = ('left', 'right')
+RAILS = SIDES                  # rail i lies under the wheels on side i (rows of rail_m)
+DEFECT_KINDS = ('weld', 'squat')
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,99 @@
+"""The outputs of an offline run, each fed the refined bins as they come (bounded memory).
+
+``roughness.csv`` is written as the bins arrive (:class:`~train_rough_ros.io.csvio.
+RoughnessCsvWriter`); the detectors, section spectra and plausibility monitors are the node's
+(:class:`~train_rough_ros.pipeline.consumers.BinConsumers`); the figures draw from a
+:class:`~train_rough_ros.analysis.overview.ProfileOverview` (a min/max envelope and zooms
+at the defects), never from the whole profile.
+"""
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from ..analysis.defects import DetectorParams, write_defects_csv
+from ..analysis.overview import ProfileOverview
+from ..analysis.plausibility import worst_band_excess_db
+from ..analysis.sections import write_sections_csv
+from ..estimation.binning import bandpass_taps, Bins
+from ..estimation.params import EstimatorParams
+from ..io.csvio import RoughnessCsvWriter
+from ..pipeline.consumers import BinConsumers
+
+
+class RunOutputs:
+    """Streaming sinks of one run's bins: CSV, defects, sections, overview (see module doc)."""
+
+    def __init__(self, csv_path: Path, rails: List[str], params: EstimatorParams,
+                 shortest_m: float, detector_params: DetectorParams, section_m: float):
+        self.shortest_m, self.detector_params = shortest_m, detector_params
+        self.top_speed_mps: Optional[float] = None
+        taps = bandpass_taps(params.bin_m, params.longest_wavelength_m, shortest_m)
+        self.csv = RoughnessCsvWriter(csv_path, params.bin_m, rails)
+        self.consumers = BinConsumers(rails, params.bin_m, taps, shortest_m, detector_params,
+                                      section_m)
+        self.overview = ProfileOverview(params.bin_m)
+        self.defects: List = []
+        self.bins_written = 0
+        # The two rails' detectors run side by side: most of the refinement's time.
+        self._pool = ThreadPoolExecutor(max_workers=2)
+
+    @property
+    def bands(self) -> np.ndarray:
+        """The 1/3-octave bands of the section spectra (m)."""
+        return self.consumers.bands
+
+    @property
+    def levels(self) -> Dict[str, np.ndarray]:
+        """Section levels per rail: (sections, bands) arrays, dB re 1 um."""
+        return self.consumers.level_table()
+
+    def push(self, bins: Dict[str, Bins]) -> None:
+        """Feed one block of refined bins to every output."""
+        for rail, b in bins.items():
+            if len(b.chainage_m):
+                self.csv.push(rail, b.chainage_m, b.roughness_m)
+                self.overview.push_bins(rail, b.chainage_m, b.roughness_m)
+                self.bins_written += len(b.chainage_m)
+        found, _ = self.consumers.push(bins, self._pool)
+        self._found(found)
+
+    def _found(self, defects) -> None:
+        self.defects += defects
+        self.overview.push_defects(defects)
+
+    def close(self) -> None:
+        """End of the run: last detections and sections, the CSV's last rows."""
+        self._pool.shutdown()
+        found, _ = self.consumers.finish()
+        self._found(found)
+        self.defects.sort(key=lambda d: d.chainage_m)
+        self.overview.finish()
+        self.csv.close()
+        if not self.bins_written:
+            from ..errors import UserError
+            raise UserError('no roughness could be estimated (is the train moving?)')
+
+    def write_tables(self, out_dir: Path, summary: Dict) -> None:
+        """Write ``defects.csv`` and ``sections.csv``."""
+        write_defects_csv(out_dir / 'defects.csv', self.defects)
+        write_sections_csv(out_dir / 'sections.csv', list(self.consumers.sections.values()))
+
+    def section_summary(self) -> Dict:
+        """Return the ``sections`` entry of ``summary.json``."""
+        with np.errstate(invalid='ignore'):
+            exceeding = {rail: int(np.sum(worst_band_excess_db(levels, self.bands) > 0))
+                         for rail, levels in self.levels.items()}
+        return {'sections': {'section_m': self.consumers.section_m,
+                             'bands_m': [float(b) for b in self.bands],
+                             'sections_exceeding_iso3095': exceeding}}
+
+    def draw(self, out_dir: Path, summary: Dict, roughness: bool = True) -> None:
+        """Draw ``roughness.png`` (overview, zooms, spectrum; unless told not) and sections."""
+        from .figures import roughness_figure, sections_figure
+        sections = list(self.consumers.sections.values())
+        if roughness:
+            roughness_figure(self.overview, self.defects, summary, out_dir / 'roughness.png',
+                             sections=sections)
+        sections_figure(sections, out_dir / 'sections.png')

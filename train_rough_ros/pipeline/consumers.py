@@ -1,0 +1,80 @@
+"""What the finished bins feed, live and offline alike: detectors, section spectra, checks.
+
+Per rail, one :class:`~train_rough_ros.analysis.defects.DefectDetector`, one
+:class:`~train_rough_ros.analysis.sections.SectionLevels` (its defect zones bridged with the
+detector's own detections, each section analysed once the detector has reported past it) and
+one :class:`~train_rough_ros.analysis.plausibility.LevelMonitor` on those sections. The node
+and ``process`` both push their bins through a :class:`BinConsumers`, so the defects and the
+sections of a run are the same whichever way it was processed.
+"""
+from typing import Dict, List, Sequence, Tuple
+
+import numpy as np
+
+from ..analysis.defects import bridge_reach_m, Defect, DefectDetector, DetectorParams
+from ..analysis.plausibility import LevelMonitor
+from ..analysis.sections import Section, SectionLevels
+from ..analysis.spectra import section_bands_m
+from ..estimation.binning import Bins
+
+
+class BinConsumers:
+    """Detectors, section levels and plausibility monitors of the rails (see module doc)."""
+
+    def __init__(self, rails: Sequence[str], bin_m: float, taps: np.ndarray, shortest_m: float,
+                 detector_params: DetectorParams, section_m: float = 100.0,
+                 keep_sections: bool = True):
+        self.detector_params, self.section_m = detector_params, section_m
+        self.bands = section_bands_m(shortest_m)
+        self.detectors = {rail: DefectDetector(rail, bin_m, taps, detector_params)
+                          for rail in rails}
+        # keep_sections False (live): each section's levels go to the monitor and are
+        # forgotten, so a node running for days does not accumulate them.
+        reach_m = bridge_reach_m(detector_params)
+        self.sections = {rail: SectionLevels(self.bands, bin_m, section_m, rail, reach_m=reach_m,
+                                             keep=keep_sections)
+                         for rail in rails}
+        self.levels = {rail: LevelMonitor(self.bands) for rail in rails}
+
+    def push(self, bins: Dict[str, Bins], pool=None) -> Tuple[List[Defect], List[Section]]:
+        """Feed finished bins; returns the defects found and the sections completed.
+
+        ``pool`` (a ``concurrent.futures`` executor): the rails in parallel, each rail's
+        detector and sections being its own (numpy's FFTs and partitions release the GIL).
+        """
+        items = [(rail, b) for rail, b in bins.items() if len(b.chainage_m)]
+        if pool is not None and len(items) > 1:
+            results = list(pool.map(lambda item: self._push_rail(*item), items))
+        else:
+            results = [self._push_rail(rail, b) for rail, b in items]
+        return ([d for found, _ in results for d in found],
+                [s for _, done in results for s in done])
+
+    def _push_rail(self, rail: str, bins: Bins) -> Tuple[List[Defect], List[Section]]:
+        found = self.detectors[rail].push(bins.chainage_m, bins.roughness_m)
+        accumulator = self.sections[rail]
+        accumulator.push_defects(found)
+        done = accumulator.push_bins(bins.chainage_m, bins.roughness_m)
+        done += accumulator.advance(self.detectors[rail].final_m)
+        self.levels[rail].push(done)
+        return found, done
+
+    def finish(self) -> Tuple[List[Defect], List[Section]]:
+        """End of the run: the detectors' last decisions and the sections left."""
+        defects, sections = [], []
+        for rail, detector in self.detectors.items():
+            found = detector.flush()
+            self.sections[rail].push_defects(found)
+            done = self.sections[rail].finish()
+            self.levels[rail].push(done)
+            defects += found
+            sections += done
+        return defects, sections
+
+    def implausible_rails(self) -> List[str]:
+        """Rails whose recent sections lie implausibly far above ISO 3095."""
+        return [rail for rail, monitor in sorted(self.levels.items()) if monitor.implausible]
+
+    def level_table(self) -> Dict[str, np.ndarray]:
+        """Return per rail the levels (sections, bands) of every section so far (dB re 1 um)."""
+        return {rail: acc.table()[1] for rail, acc in self.sections.items()}
