@@ -21,8 +21,11 @@ PARAMS = load_params(ROOT / 'config' / 'estimator.yaml')
 STEP_NS = 50_000_000                      # the node's timer period
 
 
-def stream(live, bag, fault=None, t_shift_ns=0):
-    """Feed the bag in timer-sized chunks; ``fault(kind, i, stamp, value) -> list`` edits."""
+def stream(live, bag, fault=None, t_shift_ns=0, observe=None):
+    """Feed the bag in timer-sized chunks; ``fault(kind, i, stamp, value) -> list`` edits.
+
+    ``observe(live)`` is called after each timer step (what the node's diagnostics see).
+    """
     contents = read_bag(bag)
     imu = [contents.imu[imu_topic(s.name)] for s in live.vehicle.sensors]
     odom = contents.odom
@@ -44,6 +47,8 @@ def stream(live, bag, fault=None, t_shift_ns=0):
         out = live.process()
         _collect(bins, out)
         defects += out['defects']
+        if observe:
+            observe(live)
     out = live.process(flush=True)
     _collect(bins, out)
     return {rail: (np.concatenate(x) if x else np.zeros(0), np.concatenate(r) if r else
@@ -99,13 +104,21 @@ FAULTS = {
     'odometry silent 1 s': lambda kind, i, t, v, rng: [(t, v)] if kind == 'imu'
     else not _window(t, 4, 5),
 }
+# What the handler of each fault counted (not that the fault was injected): ``seen`` holds
+# the diagnostics' states observed at every timer step.
 EXPECT = {
-    'drop 5 % of one sensor': lambda h, e: h.received[2] < 0.97 * h.received[0],
-    'one sensor silent 2 s': lambda h, e: h.received[5] < h.received[0] - 1900,
-    'duplicates and out of order': lambda h, e: sum(h.duplicates) > 0 and sum(h.late) > 0,
-    'NaN values': lambda h, e: sum(h.invalid) > 0,
-    '1 s gap in all topics': lambda h, e: e.counters.resets >= 1,
-    'odometry silent 1 s': lambda h, e: h.received[0] > 0,
+    # ~5 % of 13 000 instants miss sensor 2: the filter bridged each of them.
+    'drop 5 % of one sensor': lambda h, e, seen: 400 < e.counters.missing_values < 900,
+    # 2 s of sensor 5 missing: ~2000 instants bridged, none of the other sensors'.
+    'one sensor silent 2 s': lambda h, e, seen: 1900 <= e.counters.missing_values <= 2100,
+    'duplicates and out of order': lambda h, e, seen: (
+        sum(h.duplicates) > 1000 and sum(h.late) > 500 and e.counters.late_samples == 0),
+    # 100 ms of NaN on one sensor: counted as invalid at intake, 100 instants bridged.
+    'NaN values': lambda h, e, seen: h.invalid == [0, 100, 0, 0, 0, 0, 0, 0]
+    and e.counters.missing_values == 100,
+    '1 s gap in all topics': lambda h, e, seen: e.counters.resets == 1,
+    'odometry silent 1 s': lambda h, e, seen: any(seen) and not seen[-1]
+    and e.counters.resets == 0,
 }
 
 
@@ -133,8 +146,11 @@ def test_a_wrong_track_is_flagged_live(track):
 def test_fault_recovers_within_20_m(track, name):
     bag, vehicle = track
     live = _live(vehicle)
-    bins, _ = stream(live, bag, FAULTS[name])
-    assert EXPECT[name](live.health, live.estimator), vars(live.health)
+    seen = []
+    bins, _ = stream(live, bag, FAULTS[name],
+                     observe=lambda live: seen.append(live.odometry_silent()))
+    assert EXPECT[name](live.health, live.estimator, seen), \
+        (vars(live.health), vars(live.estimator.counters))
     # The fault ends at 6 s at the latest: ~120 m of travel plus the leading wheel's offset.
     assert accuracy(bag, bins, live, 6.0 * 20.0 + 11.0 + 20.0) >= 0.9
 

@@ -37,7 +37,7 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..checks import check_keys, check_number, fail
-from ..estimation.dsp import fft_convolve
+from ..estimation.dsp import fft_convolve_many
 from ..io.csvio import read_rows
 
 
@@ -123,8 +123,8 @@ class _Path:
 
     def extend(self, segment: np.ndarray, pad: int, count: int) -> None:
         """Amplitudes of ``count`` new bins; ``segment`` holds them with ``pad`` either side."""
-        new = [fft_convolve(segment, k[::-1], mode='same')[pad:pad + count]
-               for k in self.kernels]
+        new = [a[pad:pad + count] for a in
+               fft_convolve_many(segment, [k[::-1] for k in self.kernels], mode='same')]
         start = self.offset + self.amplitude.shape[1]          # global index of the first
         self.amplitude = np.concatenate([self.amplitude, np.array(new)], axis=1)
         if not self.spread:

@@ -6,25 +6,34 @@
   highest-scored defects; the 1/3-octave spectrum. For a simulated run the evaluation passes
   the truth (:class:`TruthOverlay`) and the figure shows it beside the estimate.
 * :func:`sections_figure`: per rail, section x band, the level above the ISO 3095 limit.
+
+Drawn for a fixed cost of ~0.2 s each (a 6 s run's figures once took 1.3 s): matplotlib's
+object API without ``pyplot``; fixed margins instead of a layout engine (which draws the
+figure once more to measure it); titles at a fixed height (``axes.titley``: else every axes
+measures its tick labels to place its title); legends at a fixed place (``'best'`` tries
+each place against the data); only the axes that show something; one ``plot``/``vlines``
+call per kind of mark, not one artist per defect.
 """
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Optional, Sequence
 
-import matplotlib
 import numpy as np
+from matplotlib import rc_context
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from ..analysis.overview import ProfileOverview
 from ..analysis.spectra import format_wavelength, iso3095_level_db
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
-
 COLOURS = {'left': 'C0', 'right': 'C3'}
+TRUTH_COLOUR = '0.55'
 DPI = 100
 WIDTH_IN = 14.0
 ZOOMS_SHOWN = 6                   # zoom axes in the figure's row (of the overview's zooms)
 MAX_LABELS = 30                   # true defects labelled with their kind; more: lines only
+# A title at a fixed height: matplotlib otherwise measures each axes' tick labels to place it.
+_STYLE = {'axes.titley': 1.0, 'path.simplify': True, 'legend.fontsize': 7}
 
 
 @dataclass
@@ -44,6 +53,13 @@ def _rails(overview: ProfileOverview):
     return [rail for rail in overview.rails if np.isfinite(overview.envelope(rail)[1]).any()]
 
 
+def _new_figure(width_in: float, height_in: float) -> Figure:
+    """A figure drawn by Agg, without pyplot (no global figure manager to register with)."""
+    fig = Figure(figsize=(width_in, height_in), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def _fill_envelope(ax, overview: ProfileOverview, rail: str, pixels: int, **style) -> None:
     edges, lo, hi = overview.envelope(rail, pixels)
     x = np.repeat(edges, 2)[1:-1]
@@ -54,19 +70,27 @@ def _fill_envelope(ax, overview: ProfileOverview, rail: str, pixels: int, **styl
                     linewidth=0.4, edgecolor=style.get('color'), **style)
 
 
+def _mark_true_defects(ax, defects: Sequence) -> None:
+    """One dotted line per true defect (one artist for all), its kind above while few."""
+    if not defects:
+        return
+    transform = ax.get_xaxis_transform()           # x in data, y in axes fraction
+    ax.vlines([d.chainage_m for d in defects], 0.0, 1.0, transform=transform, colors='k',
+              linewidths=0.5, linestyles=':')
+    if len(defects) <= MAX_LABELS:
+        for d in defects:
+            ax.text(d.chainage_m, 0.98, d.kind, transform=transform, fontsize=7,
+                    ha='center', va='top')
+
+
 def _draw_overview(ax, rail: str, overview, defects, summary, truth) -> None:
     pixels = int(WIDTH_IN * DPI)
     if truth is not None and rail in truth.overview.rails:
-        _fill_envelope(ax, truth.overview, rail, pixels, color='0.6', alpha=0.7,
+        _fill_envelope(ax, truth.overview, rail, pixels, color=TRUTH_COLOUR, alpha=0.7,
                        label='truth (wheel-contact profile, band-limited)')
     _fill_envelope(ax, overview, rail, pixels, color=COLOURS.get(rail, 'C2'), alpha=0.8,
                    label='estimate (min/max per pixel)')
-    true_here = [d for d in (truth.defects if truth else []) if d.rail == rail]
-    for d in true_here:
-        ax.axvline(d.chainage_m, color='k', lw=0.5, ls=':')
-        if len(true_here) <= MAX_LABELS:
-            ax.annotate(d.kind, (d.chainage_m, 0.98), xycoords=('data', 'axes fraction'),
-                        fontsize=7, ha='center', va='top')
+    _mark_true_defects(ax, [d for d in (truth.defects if truth else []) if d.rail == rail])
     found = [d for d in defects if d.rail == rail]
     if found:
         ax.plot([d.chainage_m for d in found], [-d.depth_m * 1e6 for d in found], 'kv', ms=6,
@@ -76,7 +100,7 @@ def _draw_overview(ax, rail: str, overview, defects, summary, truth) -> None:
                  f'{longest:g} m', fontsize=10)
     ax.set_xlabel('chainage (m)')
     ax.set_ylabel('roughness (um)')
-    ax.legend(fontsize=7, loc='lower right')
+    ax.legend(loc='lower right')
 
 
 def _truth_zoom(truth, zoom):
@@ -89,29 +113,35 @@ def _truth_zoom(truth, zoom):
     return None
 
 
-def _draw_zooms(axes, overview: ProfileOverview, truth) -> None:
-    zooms = sorted(overview.zooms[:len(axes)], key=lambda z: z.defect.chainage_m)
-    for ax, zoom in zip(axes, zooms):
+def _draw_zooms(fig, cells, overview: ProfileOverview, truth) -> None:
+    """Zooms at the highest-scored defects, one axes each in ``cells`` (gridspec cells).
+
+    The colours are the overview's (truth grey, estimate the rail's), whose legend names
+    them; no legend of their own.
+    """
+    zooms = sorted(overview.zooms[:len(cells)], key=lambda z: z.defect.chainage_m)
+    if not zooms:
+        ax = fig.add_subplot(cells[0])
+        ax.axis('off')
+        ax.text(0.0, 0.5, 'no defect detected', fontsize=10, transform=ax.transAxes)
+        return
+    for k, zoom in enumerate(zooms):
+        ax = fig.add_subplot(cells[k])
         d = zoom.defect
         reference = _truth_zoom(truth, zoom)
         # Distance from the defect: readable ticks however far along the run it lies.
         if reference is not None:
             ax.plot(reference.chainage_m - d.chainage_m, reference.roughness_m * 1e6,
-                    color='0.5', lw=1.0, label='truth')
+                    color=TRUTH_COLOUR, lw=1.0)
         ax.plot(zoom.chainage_m - d.chainage_m, zoom.roughness_m * 1e6,
-                color=COLOURS.get(d.rail, 'C2'), lw=1.0, label='estimate')
+                color=COLOURS.get(d.rail, 'C2'), lw=1.0)
         ax.axvline(0.0, color='k', lw=0.5, ls=':')
         ax.set_title(f'{d.rail} {d.kind} at {d.chainage_m:.1f} m\n'
                      f'{d.depth_m * 1e3:.2f} mm, score {d.score:.2f}', fontsize=8)
         ax.tick_params(labelsize=7)
         ax.set_xlabel('from the defect (m)', fontsize=8)
-    for ax in axes[len(zooms):]:
-        ax.axis('off')
-    if not zooms:
-        axes[0].text(0.0, 0.5, 'no defect detected', fontsize=10, transform=axes[0].transAxes)
-    else:
-        axes[0].set_ylabel('roughness (um)', fontsize=8)
-        axes[0].legend(fontsize=7)
+        if k == 0:
+            ax.set_ylabel('roughness (um)', fontsize=8)
 
 
 def _mean_level_db(levels: np.ndarray) -> np.ndarray:
@@ -144,7 +174,8 @@ def _draw_spectrum(ax, rail: str, summary: Dict, sections: Sequence) -> None:
         ax.plot(positions, iso3095_level_db(bands), 'k:', label='ISO 3095 limit')
         ax.set_xticks(positions)
         ax.set_xticklabels([format_wavelength(b) for b in bands], rotation=60, fontsize=7)
-        ax.legend(fontsize=7)
+        # The limit falls from left to right: the upper right corner is free.
+        ax.legend(loc='upper right')
     ax.set_xlabel('wavelength (1/3 octave)')
     ax.set_ylabel('level (dB re 1 um)')
     ax.grid(alpha=0.3)
@@ -163,56 +194,74 @@ def roughness_figure(overview: ProfileOverview, defects: Sequence, summary: Dict
     """
     rails = _rails(overview)
     height_in = 2.8 * len(rails) + 6.4
-    fig = plt.figure(figsize=(WIDTH_IN, height_in))
-    grid = fig.add_gridspec(len(rails) + 2, max(ZOOMS_SHOWN, 2 * len(rails)),
-                            height_ratios=[2.8] * len(rails) + [2.8, 3.6])
-    for row, rail in enumerate(rails):
-        _draw_overview(fig.add_subplot(grid[row, :]), rail, overview, defects, summary, truth)
-    _draw_zooms([fig.add_subplot(grid[len(rails), k]) for k in range(ZOOMS_SHOWN)],
-                overview, truth)
-    span = grid.ncols // max(1, len(rails))
-    for col, rail in enumerate(rails):
-        _draw_spectrum(fig.add_subplot(grid[len(rails) + 1, col * span:(col + 1) * span]),
-                       rail, summary, sections)
-    fig.suptitle(f"{summary.get('vehicle', '')}: {summary.get('bag', '')}", fontsize=10,
-                 y=1 - 0.1 / height_in, va='top')
-    # Fixed margins (in inches): a layout engine would cost as much as the drawing.
-    fig.subplots_adjust(left=0.06, right=0.985, top=1 - 0.7 / height_in,
-                        bottom=0.8 / height_in, hspace=0.55, wspace=0.32)
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    with rc_context(_STYLE):
+        fig = _new_figure(WIDTH_IN, height_in)
+        grid = fig.add_gridspec(len(rails) + 2, max(ZOOMS_SHOWN, 2 * len(rails)),
+                                height_ratios=[2.8] * len(rails) + [2.8, 3.6])
+        for row, rail in enumerate(rails):
+            _draw_overview(fig.add_subplot(grid[row, :]), rail, overview, defects, summary,
+                           truth)
+        _draw_zooms(fig, [grid[len(rails), k] for k in range(ZOOMS_SHOWN)], overview, truth)
+        span = grid.ncols // max(1, len(rails))
+        for col, rail in enumerate(rails):
+            _draw_spectrum(fig.add_subplot(grid[len(rails) + 1, col * span:(col + 1) * span]),
+                           rail, summary, sections)
+        fig.suptitle(f"{summary.get('vehicle', '')}: {summary.get('bag', '')}", fontsize=10,
+                     y=1 - 0.1 / height_in, va='top')
+        # Fixed margins (in inches): a layout engine would cost as much as the drawing.
+        fig.subplots_adjust(left=0.06, right=0.985, top=1 - 0.7 / height_in,
+                            bottom=0.8 / height_in, hspace=0.55, wspace=0.32)
+        fig.savefig(path)
     return Path(path)
+
+
+def _draw_sections(ax, accumulator):
+    """Draw one rail's heat map on ``ax``; returns the image (None: nothing to show)."""
+    starts, levels = accumulator.table()
+    bands = accumulator.bands_m
+    if not np.isfinite(levels).any():
+        # Short runs: no section of section_m holds enough known bins for a level.
+        ax.axis('off')
+        ax.text(0.5, 0.5, f'{accumulator.rail} rail: no section of '
+                f'{accumulator.section_m:g} m with enough known bins for its levels',
+                ha='center', transform=ax.transAxes)
+        return None
+    excess = (levels - iso3095_level_db(bands)[None, :]).T
+    image = ax.imshow(excess, aspect='auto', origin='lower', cmap='RdYlGn_r', vmin=-15,
+                      vmax=15, interpolation='nearest',
+                      extent=(starts[0], starts[-1] + accumulator.section_m,
+                              -0.5, len(bands) - 0.5))
+    ax.set_yticks(range(len(bands)))
+    ax.set_yticklabels([format_wavelength(b) for b in bands], rotation=60, fontsize=7)
+    ax.set_ylabel('wavelength')
+    ax.set_title(f'{accumulator.rail} rail: 1/3-octave level minus the ISO 3095 limit per '
+                 'section (red: rougher than the limit)', fontsize=10)
+    return image
 
 
 def sections_figure(sections: Sequence, path) -> Path:
     """Heat map, section x band, of the level above the ISO 3095 limit (dB), per rail.
 
-    ``sections``: the rails' :class:`~train_rough_ros.analysis.sections.SectionLevels`.
+    ``sections``: the rails' :class:`~train_rough_ros.analysis.sections.SectionLevels`; one
+    colour bar for all (the same scale).
     """
     sections = sorted(sections, key=lambda s: s.rail)
-    fig, axes = plt.subplots(max(1, len(sections)), 1,
-                             figsize=(10, 2.2 + 2.2 * max(1, len(sections))), squeeze=False)
-    for ax, accumulator in zip(axes[:, 0], sections):
-        starts, levels = accumulator.table()
-        bands = accumulator.bands_m
-        if not len(starts):
-            ax.text(0.5, 0.5, f'{accumulator.rail} rail: no complete section', ha='center',
-                    transform=ax.transAxes)
-            ax.axis('off')
-            continue
-        excess = (levels - iso3095_level_db(bands)[None, :]).T
-        image = ax.imshow(excess, aspect='auto', origin='lower', cmap='RdYlGn_r', vmin=-15,
-                          vmax=15, interpolation='nearest',
-                          extent=(starts[0], starts[-1] + accumulator.section_m,
-                                  -0.5, len(bands) - 0.5))
-        ax.set_yticks(range(len(bands)))
-        ax.set_yticklabels([format_wavelength(b) for b in bands], fontsize=7)
-        ax.set_ylabel('wavelength')
-        ax.set_title(f'{accumulator.rail} rail: 1/3-octave level minus the ISO 3095 limit per '
-                     'section (red: rougher than the limit)', fontsize=10)
-        fig.colorbar(image, ax=ax, label='dB')
-    axes[-1, 0].set_xlabel('chainage (m)')
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    rows = max(1, len(sections))
+    height_in = 1.0 + 2.2 * rows
+    top, bottom = 1 - 0.4 / height_in, 0.6 / height_in
+    with rc_context(_STYLE):
+        fig = _new_figure(10.0, height_in)
+        # Fixed margins: room for the tick labels, the titles and the colour bar.
+        fig.subplots_adjust(left=0.09, right=0.885, top=top, bottom=bottom, hspace=0.32)
+        axes = fig.subplots(rows, 1, squeeze=False)[:, 0]
+        images = [_draw_sections(ax, accumulator) for ax, accumulator in zip(axes, sections)]
+        if not sections:
+            axes[0].axis('off')
+            axes[0].text(0.5, 0.5, 'no section', ha='center', transform=axes[0].transAxes)
+        shown = [image for image in images if image is not None]
+        if shown:
+            fig.colorbar(shown[0], cax=fig.add_axes((0.91, bottom, 0.014, top - bottom)),
+                         label='level minus ISO 3095 limit (dB)')
+            axes[-1].set_xlabel('chainage (m)')
+        fig.savefig(path)
     return Path(path)

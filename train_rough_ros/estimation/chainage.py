@@ -144,18 +144,26 @@ class ScaleStage:
         self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
         self.store = {w: GrowingGrid() for w in self.wheels}
         self.trailing_offset_m = min(offsets_m.values())
-        self.window_start_m = start_m
+        self.window_start_m = start_m           # of the window calibrate() uses next
+        self._next_end_m = start_m + window_m   # where crossing_at() looks next
 
     @property
     def active(self) -> bool:
         """Tell whether there is a pair of wheels on one rail to calibrate with."""
         return bool(self.calibrator.pairs)
 
-    def crossing(self, x_raw_m: np.ndarray) -> Optional[int]:
-        """Index of the first sample whose trailing wheel reaches the next window's end."""
-        end = self.window_start_m + self.window_m
+    def crossing_at(self, x_raw_m: np.ndarray) -> Optional[int]:
+        """Index of the first sample whose trailing wheel reaches the next window's end.
+
+        Each call hands that window out once (the caller calibrates there): the next call
+        looks for the window after it.
+        """
+        end = self._next_end_m
         hit = np.flatnonzero(x_raw_m + self.trailing_offset_m >= end)
-        return int(hit[0]) if len(hit) else None
+        if not len(hit):
+            return None
+        self._next_end_m += self.window_m
+        return int(hit[0])
 
     def add(self, x_raw_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray) -> None:
         """Add samples at uncorrected reference chainage (n,), inputs (n, wheels)."""

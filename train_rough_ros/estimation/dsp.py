@@ -97,17 +97,24 @@ def _fast_length(n: int) -> int:
 
 def fft_convolve(x: np.ndarray, taps: np.ndarray, mode: str = 'full') -> np.ndarray:
     """Convolve the last axis of ``x`` with ``taps`` (1-D) by FFT, as ``np.convolve``'s modes."""
+    return fft_convolve_many(x, [taps], mode)[0]
+
+
+def fft_convolve_many(x: np.ndarray, kernels, mode: str = 'full') -> list:
+    """Convolve ``x`` with each of ``kernels``: one transform of ``x`` for all of them."""
+    if mode not in ('full', 'same', 'valid'):
+        raise ValueError(f'unknown mode {mode!r}')
     x = np.asarray(x, dtype=float)
-    n, k = x.shape[-1], len(taps)
-    full = n + k - 1
-    size = _fast_length(full)
-    out = np.fft.irfft(np.fft.rfft(x, size, axis=-1) * np.fft.rfft(taps, size), size,
-                       axis=-1)[..., :full]
-    if mode == 'full':
-        return out
-    if mode == 'same':
-        start = (k - 1) // 2
-        return out[..., start:start + n]
-    if mode == 'valid':
-        return out[..., k - 1:n]
-    raise ValueError(f'unknown mode {mode!r}')
+    n = x.shape[-1]
+    size = _fast_length(n + max(len(k) for k in kernels) - 1)
+    spectrum = np.fft.rfft(x, size, axis=-1)
+    out = []
+    for taps in kernels:
+        k = len(taps)
+        full = np.fft.irfft(spectrum * np.fft.rfft(taps, size), size, axis=-1)[..., :n + k - 1]
+        if mode == 'same':
+            full = full[..., (k - 1) // 2:(k - 1) // 2 + n]
+        elif mode == 'valid':
+            full = full[..., k - 1:n]
+        out.append(full)
+    return out

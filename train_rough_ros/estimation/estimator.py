@@ -13,6 +13,7 @@ chainages (every ``calibration_window_m`` passed by the trailing wheel).
 Offline, a :class:`~.history.History` keeps each instant's per-wheel roughness on disk, and
 :meth:`RoughnessEstimator.refined` bins the run again with the final scale and band.
 """
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Dict, Iterator, List, Optional, Tuple
@@ -127,6 +128,9 @@ class RoughnessEstimator:
         self.history = history
         # Offline runs bin again at the end (refined) and need no streamed bins.
         self.stream_output = stream_output
+        self._calibration_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='scale') \
+            if self.calibrating and not stream_output else None
+        self._calibration_jobs: List = []
 
     def _new_filter(self):
         if self.params.filter == 'time_varying':
@@ -251,31 +255,50 @@ class RoughnessEstimator:
         x_raw = self._chainage(d, 0.0)
         start = 0
         while start < n:
-            cross = self.scale.crossing(x_raw[start:]) if self.calibrating else None
+            cross = self.scale.crossing_at(x_raw[start:]) if self.calibrating else None
             stop = n if cross is None else start + cross + 1
             part = slice(start, stop)
             if self.stream_output:
                 self.binner.add(self._chainage(d[part], self.scale_error), r[part], moving[part])
             if self.calibrating:
-                self.scale.add(x_raw[part], r[part], moving[part])
-                if cross is not None:
-                    self._update_scale(float(x_raw[stop - 1]))
+                self._calibration(x_raw[part], r[part], moving[part], cross is not None)
             start = stop
         self.odometry.forget_before(self._pending_t[0] if len(self._pending_t) else t[-1])
         if not self.stream_output:
             return {}
         return self.binner.advance(float(self._chainage(d[-1:], self.scale_error)[0]))
 
-    def _update_scale(self, x_raw_m: float) -> None:
-        estimate = self.scale.calibrate()
-        if estimate is not None:
-            self.scale_error = estimate
-            self.scale_history.append((x_raw_m, float(estimate)))
+    def _calibration(self, x_raw_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray,
+                     window_done: bool) -> None:
+        """Feed the calibration; where a window completes, update the scale.
+
+        Offline (no streamed bins) nothing waits for the scale until the end, so the work
+        goes to a worker thread, in order (the result is the same), beside the filter.
+        """
+        if self._calibration_worker is None:
+            self._calibrate_part(x_raw_m, r_m, moving, window_done)
+        else:
+            self._calibration_jobs.append(self._calibration_worker.submit(
+                self._calibrate_part, x_raw_m, r_m, moving, window_done))
+            while self._calibration_jobs and self._calibration_jobs[0].done():
+                self._calibration_jobs.pop(0).result()      # raise what went wrong, if any
+
+    def _calibrate_part(self, x_raw_m, r_m, moving, window_done: bool) -> None:
+        self.scale.add(x_raw_m, r_m, moving)
+        if window_done:
+            estimate = self.scale.calibrate()
+            if estimate is not None:
+                self.scale_error = estimate
+                self.scale_history.append((float(x_raw_m[-1]), float(estimate)))
 
     # ------------------------------------------------------------------ outputs
     def finish(self) -> Dict[str, Bins]:
         """Flush: everything received is final now (end of a bag)."""
         out = self._map_and_bin(flush=True)
+        if self._calibration_worker is not None:
+            for job in self._calibration_jobs:
+                job.result()
+            self._calibration_jobs = []
         return merge_bins(out, self.binner.flush()) if self.stream_output else out
 
     def refined(self, shortest_m: Optional[float] = None) -> Iterator[Dict[str, Bins]]:

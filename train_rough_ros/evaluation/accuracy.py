@@ -1,13 +1,15 @@
 """Accuracy against a simulated bag's truth: correlation and 1/3-octave levels per rail.
 
 Truth and estimate are compared on the estimate's grid, both band-limited by the same FIR
-band-pass (the identifiable band), away from the ends of the run (``edge_m``).
+band-pass (the identifiable band), away from the ends of the run (``edge_m``). On numpy
+alone: ``scipy.signal`` (for ``welch``) would cost the evaluation ~0.5-1 s of import;
+:func:`median_welch_psd` is the one estimate it needed, checked against ``scipy.signal.welch``
+in ``test/test_evaluation.py``.
 """
 from dataclasses import replace
 from typing import Dict, Optional, Sequence
 
 import numpy as np
-from scipy import signal
 
 from ..analysis.spectra import section_bands_m, third_octave_levels_db
 from ..estimation.binning import apply_bandpass, bandpass_taps
@@ -85,6 +87,43 @@ def compare(estimate: Dict[str, np.ndarray], truth: Dict[str, np.ndarray], short
     return results
 
 
+def median_bias(segments: int) -> float:
+    """Return the median's bias relative to the mean of ``segments`` periodograms.
+
+    ``b(K) = 1 + sum_{i=1}^{(K-1)//2} (1/(2i+1) - 1/(2i))`` (Allen et al. 2012, FINDCHIRP,
+    appendix B): the median of K exponentially distributed values over their mean.
+    """
+    i2 = 2.0 * np.arange(1, (segments - 1) // 2 + 1)
+    return float(1.0 + np.sum(1.0 / (i2 + 1.0) - 1.0 / i2))
+
+
+def median_welch_psd(x: np.ndarray, fs_hz: float, nperseg: int) -> np.ndarray:
+    """One-sided PSD of ``x`` by Welch's method, the median over the segments.
+
+    Segments of ``N = nperseg`` samples overlapping by ``N // 2`` (as many as fit, the rest
+    dropped), each with its least-squares line removed, then windowed by the periodic Hann
+    window ``w_n = (1 - cos(2 pi n / N)) / 2``; periodogram
+    ``P_k = c_k |sum_n w_n x_n exp(-2 pi i k n / N)|^2 / (fs sum_n w_n^2)`` with ``c_k = 2``
+    except at 0 and, for even N, N/2 (``c_k = 1``); the median over the segments divided by
+    :func:`median_bias`. Equals ``scipy.signal.welch(x, fs_hz, 'hann', nperseg,
+    detrend='linear', average='median')[1]``, a record shorter than ``nperseg`` likewise
+    analysed as one segment of its own length.
+    """
+    x = np.asarray(x, dtype=float)
+    n = min(int(nperseg), len(x))
+    if n < 1:
+        raise ValueError('median_welch_psd needs at least one sample')
+    step = n - n // 2
+    segments = np.lib.stride_tricks.sliding_window_view(x, n)[::step]
+    t = np.arange(n) - (n - 1) / 2.0
+    slope = segments @ t / (t @ t) if n > 1 else np.zeros(len(segments))
+    detrended = segments - segments.mean(axis=1, keepdims=True) - slope[:, None] * t
+    window = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)
+    power = np.abs(np.fft.rfft(detrended * window, axis=1)) ** 2 / (fs_hz * np.sum(window ** 2))
+    power[:, 1:None if n % 2 else -1] *= 2.0
+    return np.median(power, axis=0) / median_bias(len(segments))
+
+
 def weld_separability(truth: Dict[str, np.ndarray], welds: Sequence[Defect], shortest_m: float,
                       longest_m: float, dx_m: float = 0.01, segment_m: float = 20.48,
                       skip_m: float = 40.0) -> list:
@@ -100,7 +139,8 @@ def weld_separability(truth: Dict[str, np.ndarray], welds: Sequence[Defect], sho
     the ``2 v / fs`` limit on squat length. Returns ``d'`` per weld, in the order given.
     """
     x = np.arange(truth['chainage_m'][0] + skip_m, truth['chainage_m'][-1] - 5.0, dx_m)
-    n_seg = int(round(segment_m / dx_m))
+    # A truth shorter than one segment: one segment of its length (as scipy.signal.welch).
+    n_seg = max(1, min(int(round(segment_m / dx_m)), len(x)))
     kappa = np.fft.rfftfreq(n_seg, d=dx_m)
     band = (kappa >= 1.0 / longest_m) & (kappa <= 1.0 / shortest_m)
     psd = {}
@@ -109,8 +149,7 @@ def weld_separability(truth: Dict[str, np.ndarray], welds: Sequence[Defect], sho
         rail = weld.rail
         if rail not in psd:
             profile = truth_on_grid(truth, x, rail)
-            _, psd[rail] = signal.welch(profile, fs=1.0 / dx_m, window='hann', nperseg=n_seg,
-                                        detrend='linear', average='median')
+            psd[rail] = median_welch_psd(profile, 1.0 / dx_m, n_seg)
         shape = replace(weld, chainage_m=0.0).shape_m((np.arange(n_seg) - n_seg // 2) * dx_m)
         spectrum = np.abs(np.fft.rfft(shape)) ** 2
         out.append(float(np.sqrt(4.0 * dx_m / n_seg * np.sum(spectrum[band] / psd[rail][band]))))
