@@ -22,6 +22,7 @@ import numpy as np
 from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from ..analysis.overview import ProfileOverview
 from ..analysis.spectra import format_wavelength, iso3095_level_db
@@ -34,6 +35,8 @@ ZOOMS_SHOWN = 6                   # zoom axes in the figure's row (of the overvi
 MAX_LABELS = 30                   # true defects labelled with their kind; more: lines only
 # A title at a fixed height: matplotlib otherwise measures each axes' tick labels to place it.
 _STYLE = {'axes.titley': 1.0, 'path.simplify': True, 'legend.fontsize': 7}
+# zlib level 3 rather than 6: 20 ms less per figure, 4 % larger files.
+_PNG = {'pil_kwargs': {'compress_level': 3}}
 
 
 @dataclass
@@ -139,6 +142,7 @@ def _draw_zooms(fig, cells, overview: ProfileOverview, truth) -> None:
         ax.set_title(f'{d.rail} {d.kind} at {d.chainage_m:.1f} m\n'
                      f'{d.depth_m * 1e3:.2f} mm, score {d.score:.2f}', fontsize=8)
         ax.tick_params(labelsize=7)
+        ax.yaxis.set_major_locator(MaxNLocator(5))     # a narrow axes: fewer, readable ticks
         ax.set_xlabel('from the defect (m)', fontsize=8)
         if k == 0:
             ax.set_ylabel('roughness (um)', fontsize=8)
@@ -211,7 +215,7 @@ def roughness_figure(overview: ProfileOverview, defects: Sequence, summary: Dict
         # Fixed margins (in inches): a layout engine would cost as much as the drawing.
         fig.subplots_adjust(left=0.06, right=0.985, top=1 - 0.7 / height_in,
                             bottom=0.8 / height_in, hspace=0.55, wspace=0.32)
-        fig.savefig(path)
+        fig.savefig(path, **_PNG)
     return Path(path)
 
 
@@ -263,5 +267,5 @@ def sections_figure(sections: Sequence, path) -> Path:
             fig.colorbar(shown[0], cax=fig.add_axes((0.91, bottom, 0.014, top - bottom)),
                          label='level minus ISO 3095 limit (dB)')
             axes[-1].set_xlabel('chainage (m)')
-        fig.savefig(path)
+        fig.savefig(path, **_PNG)
     return Path(path)

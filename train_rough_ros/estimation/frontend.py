@@ -54,13 +54,15 @@ class FrontEnd:
     """Buffers per-sensor samples and hands out complete instants (see module docstring)."""
 
     def __init__(self, n_sensors: int, stamp_tolerance_s: float, hold_s: float = 0.2,
-                 time_jump_s: float = 1.0):
+                 time_jump_s: float = 1.0, counters: Optional[FrontEndCounters] = None):
         self.n_sensors = n_sensors
         self.tolerance_ns = int(round(stamp_tolerance_s * 1e9))
         self.hold_ns = int(round(hold_s * 1e9))
         self.time_jump_ns = int(round(time_jump_s * 1e9))
-        self.counters = FrontEndCounters(received=[0] * n_sensors, invalid=[0] * n_sensors,
-                                         late=[0] * n_sensors, duplicates=[0] * n_sensors)
+        # ``counters``: where to count (the live pipeline's health, which extends them).
+        self.counters = counters or FrontEndCounters(
+            received=[0] * n_sensors, invalid=[0] * n_sensors, late=[0] * n_sensors,
+            duplicates=[0] * n_sensors)
         self.epoch_ns: Optional[int] = None
         self._stamps: List[List[np.ndarray]] = [[] for _ in range(n_sensors)]
         self._values: List[List[np.ndarray]] = [[] for _ in range(n_sensors)]

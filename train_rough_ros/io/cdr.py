@@ -188,6 +188,13 @@ def _stamp(buf, p):
     return sec * 1_000_000_000 + _u32(buf, p + 8)
 
 
+@njit(cache=True, nogil=True, inline='always')
+def _framed(buf, p, size, min_bytes):
+    """Whether ``size`` bytes at ``p`` can be a little-endian CDR message of this kind."""
+    return not (size < min_bytes or (size - 4) % 8 != 0 or p < 0 or p + size > buf.shape[0]
+                or _u32(buf, p) != _HEADER_U32)
+
+
 @njit(cache=True, nogil=True)
 def _imu_kernel(buf, offsets, sizes, expected, stamp_ns, accel, variance, status):
     """Per message: 0 decoded, 1 undecodable, 2 decodable with another frame id."""
@@ -197,8 +204,7 @@ def _imu_kernel(buf, offsets, sizes, expected, stamp_ns, accel, variance, status
     for k in range(offsets.shape[0]):
         p, size = offsets[k], sizes[k]
         status[k] = 1
-        if size < IMU_MIN_BYTES or (size - 4) % 8 != 0 or p < 0 or p + size > buf.shape[0] \
-                or _u32(buf, p) != _HEADER_U32:
+        if not _framed(buf, p, size, IMU_MIN_BYTES):
             continue
         if n_expected:
             status[k] = 2
@@ -230,8 +236,7 @@ def _odometry_kernel(buf, offsets, sizes, stamp_ns, distance, speed, status):
     for k in range(offsets.shape[0]):
         p, size = offsets[k], sizes[k]
         status[k] = 1
-        if size < ODOM_MIN_BYTES or (size - 4) % 8 != 0 or p < 0 or p + size > buf.shape[0] \
-                or _u32(buf, p) != _HEADER_U32:
+        if not _framed(buf, p, size, ODOM_MIN_BYTES):
             continue
         # Offsets without the CDR header: frame id at 8, then the child frame id aligned 4.
         child_at = (min(_u32(buf, p + _FRAME_LEN_AT), size) + 12 + 3) // 4 * 4

@@ -16,13 +16,10 @@ message indexes are not needed). Decoded messages are held back only while a chu
 read may still hold earlier ones, so the output is in log-time order across topics, chunks
 and files whatever the file order, and memory does not grow with the recording.
 """
-import atexit
 from dataclasses import dataclass, field
 from pathlib import Path
-import queue
 import re
 import struct
-import threading
 from typing import Callable, Dict, Iterable, Iterator, List, NamedTuple, Optional, Sequence
 from typing import Tuple
 import zlib
@@ -31,6 +28,7 @@ import numpy as np
 import yaml
 
 from . import cdr
+from ..background import in_background
 from ..errors import UserError
 from ..jit import njit
 
@@ -478,65 +476,6 @@ class _Loader:
         self.handles.clear()
 
 
-_READERS: set = set()           # (stop event, thread) of the background readers running
-
-
-@atexit.register
-def _stop_readers() -> None:
-    """Stop the readers before the interpreter goes down.
-
-    A daemon thread that comes back from native code (zstd, numpy) once finalisation has
-    started is ended by ``pthread_exit``, which aborts the process when it unwinds through
-    C++ frames ("terminate called without an active exception").
-    """
-    for stop, thread in list(_READERS):
-        stop.set()
-        thread.join(timeout=2.0)
-
-
-def _background(items: Sequence, work: Callable, close: Callable, depth: int = 2) -> Iterator:
-    """Yield ``work(item)`` for each item, computed by a thread up to ``depth`` items ahead.
-
-    zstd, zlib, numpy and the compiled record walk and decoders release the GIL: the next
-    chunks are read while the consumer works on this one (2 cores).
-    """
-    results: 'queue.Queue' = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-
-    def put(entry) -> bool:
-        while not stop.is_set():
-            try:
-                results.put(entry, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def run() -> None:
-        try:
-            for item in items:
-                if stop.is_set() or not put((True, work(item))):
-                    return
-            put(None)
-        except BaseException as exc:  # noqa: BLE001 - handed to the consuming thread
-            put((False, exc))
-        finally:
-            close()
-            _READERS.discard(reader)
-    thread = threading.Thread(target=run, name='mcap-reader', daemon=True)
-    reader = (stop, thread)
-    _READERS.add(reader)
-    thread.start()
-    try:
-        while (entry := results.get()) is not None:
-            ok, value = entry
-            if not ok:
-                raise value
-            yield value
-    finally:
-        stop.set()
-
-
 class _Merger:
     """Holds decoded columns until no chunk still to be read can hold earlier messages."""
 
@@ -686,7 +625,7 @@ class BagStream:
                                f'({(chunk.start_ns - self.start_ns) * 1e-9:.3f} to '
                                f'{(chunk.end_ns - self.start_ns) * 1e-9:.3f} s): {exc}; its '
                                f'{chunk.length} bytes are skipped')
-        return _background(self._order, work, loader.close)
+        return in_background(map(work, self._order), name='mcap-reader', close=loader.close)
 
     def _watermarks(self) -> Iterator[Optional[int]]:
         """After chunk k: every message before the next chunk's first log time is final."""

@@ -33,10 +33,13 @@ LATENCY_WINDOW = 1000          # latencies kept for the percentiles in /diagnost
 
 
 @dataclass
-class Health:
-    """Counters and gauges for ``/diagnostics`` (the front end's counters and the rest)."""
+class Health(FrontEndCounters):
+    """Counters and gauges for ``/diagnostics``: the front end's, and the rest.
 
-    intake: FrontEndCounters
+    The front end counts into this object itself (received, invalid, late, duplicates,
+    odometry received, time jumps); the live pipeline adds what follows.
+    """
+
     odometry_late: int = 0
     dropped_no_odometry: int = 0
     bins_published: int = 0
@@ -46,34 +49,9 @@ class Health:
     last_odometry_s: Optional[float] = None
 
     @property
-    def received(self) -> List[int]:
-        """Samples received per sensor."""
-        return self.intake.received
-
-    @property
-    def invalid(self) -> List[int]:
-        """NaN/inf readings per sensor."""
-        return self.intake.invalid
-
-    @property
-    def late(self) -> List[int]:
-        """Samples older than what was already processed, per sensor."""
-        return self.intake.late
-
-    @property
-    def duplicates(self) -> List[int]:
-        """Second copies of a stamp, per sensor."""
-        return self.intake.duplicates
-
-    @property
-    def odometry_received(self) -> int:
-        """Odometry samples received."""
-        return self.intake.odometry_received
-
-    @property
     def resets_time_jump(self) -> int:
         """Restarts after the stamps jumped back."""
-        return self.intake.time_jumps
+        return self.time_jumps
 
 
 class LiveEstimator:
@@ -87,8 +65,10 @@ class LiveEstimator:
         self.r_mps2_sq, self.max_speed_mps = r_mps2_sq, max_speed_mps
         self.detector_params = detector or DetectorParams()
         self.odom_timeout_s, self.clock = odom_timeout_s, clock
-        self.front = FrontEnd(len(vehicle.sensors), params.stamp_tolerance_s, hold_s)
-        self.health = Health(intake=self.front.counters)
+        n = len(vehicle.sensors)
+        self.health = Health(received=[0] * n, invalid=[0] * n, late=[0] * n,
+                             duplicates=[0] * n)
+        self.front = FrontEnd(n, params.stamp_tolerance_s, hold_s, counters=self.health)
         # The Imu covariance, where the messages carry it, is the measurement noise (as
         # offline): until the first instants, the estimator may be rebuilt with it.
         self._variances = [0.0] * len(vehicle.sensors)

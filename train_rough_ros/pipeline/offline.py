@@ -12,12 +12,11 @@ The sampling rate and the measurement noise (the Imu covariance) are read off th
 """
 from dataclasses import dataclass
 from pathlib import Path
-import queue
-import threading
-from typing import Callable, Dict, Iterator, List, Optional
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
+from ..background import in_background
 from ..errors import UserError
 from ..estimation.binning import merge_bins
 from ..estimation.estimator import RoughnessEstimator
@@ -135,40 +134,13 @@ def _push(estimator: RoughnessEstimator, taken: Instants) -> None:
         estimator.push_imu(taken.t_s, taken.accel_mps2)
 
 
-def prefetched(iterator: Iterator, depth: int = 2) -> Iterator:
-    """Run ``iterator`` in a thread, ``depth`` items ahead: reading overlaps the filtering.
-
-    The reader's merge of the chunks' columns (numpy copies, most of them without the GIL)
-    then costs the filter's thread nothing. An exception in the reader is raised here.
-    """
-    items: queue.Queue = queue.Queue(maxsize=depth)
-    done = object()
-
-    def run() -> None:
-        try:
-            for item in iterator:
-                items.put(item)
-            items.put(done)
-        except BaseException as exc:  # noqa: BLE001 - handed to the consumer as it is
-            items.put(exc)
-    thread = threading.Thread(target=run, name='reader', daemon=True)
-    thread.start()
-    while True:
-        item = items.get()
-        if item is done:
-            break
-        if isinstance(item, BaseException):
-            raise item
-        yield item
-    thread.join()
-
-
 def first_pass(stream, vehicle: Vehicle, params: EstimatorParams, history_dir: Path,
                progress: Optional[Callable[[float], None]] = None) -> FirstPass:
     """Run the recording's batches through front end and estimator (see module docstring)."""
     state = _Pass(stream, vehicle, params, history_dir)
     total = max(stream.total_bytes, 1)
-    for batch in prefetched(stream.batches()):
+    # The reader's merge of the chunks' columns runs in its own thread too: off the filter's.
+    for batch in in_background(stream.batches(), name='batches'):
         state.feed(batch)
         if progress:
             progress(min(batch.bytes_done / total, 1.0))

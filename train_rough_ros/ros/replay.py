@@ -7,13 +7,12 @@
 """
 import importlib
 from pathlib import Path
-import queue
 import signal
 import sys
-import threading
 import time
 from typing import Dict, Iterator, List, NamedTuple, Optional, Sequence
 
+from ..background import in_background
 from ..io.bag import TopicData, write_bag
 from ..io.mcap_stream import BagStream
 from ..errors import UserError
@@ -48,53 +47,25 @@ def _topics(bag_dir) -> Dict[str, str]:
     return dict(BagStream(bag_dir).topic_types)
 
 
+def _batched(messages: Iterator, size: int) -> Iterator[list]:
+    chunk = []
+    for message in messages:
+        chunk.append(message)
+        if len(chunk) >= size:
+            yield chunk
+            chunk = []
+    yield chunk
+
+
 def _prefetched(bag_dir, batch: int = 500, ahead: int = 40) -> Iterator[list]:
     """Batches of :func:`_messages`, read by a thread up to ``ahead`` batches in advance.
 
     Decompressing one 16 MB chunk takes ~0.25 s; read inline, it stopped the replay that long,
     and the catch-up burst of ~2000 messages overflowed the subscribers' transport queues
-    (best effort drops them). A reader thread keeps the publishing loop on time (the
-    decompression releases the GIL).
+    (best effort drops them). A reader thread keeps the publishing loop on time.
     """
-    batches: 'queue.Queue' = queue.Queue(maxsize=ahead)
-    failure = []
-    stop = threading.Event()
-
-    def put(item) -> bool:
-        while not stop.is_set():
-            try:
-                batches.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def read() -> None:
-        try:
-            chunk = []
-            for message in _messages(bag_dir):
-                chunk.append(message)
-                if len(chunk) >= batch:
-                    if not put(chunk):
-                        return
-                    chunk = []
-            put(chunk)
-        except Exception as exc:  # noqa: BLE001 - handed to the publishing thread
-            failure.append(exc)
-        finally:
-            put(None)
-    reader = threading.Thread(target=read, name='replay-reader', daemon=True)
-    reader.start()
-    try:
-        while (chunk := batches.get()) is not None:
-            yield chunk
-    finally:
-        # Stopped early (Ctrl-C, max loops): end the reader before the interpreter does; a
-        # daemon thread ended inside numpy's C++ code at exit aborts the process.
-        stop.set()
-        reader.join(timeout=5.0)
-    if failure:
-        raise failure[0]
+    return in_background(_batched(_messages(bag_dir), batch), depth=ahead,
+                         name='replay-reader')
 
 
 def _wait_for_subscribers(publishers, timeout_s: float) -> None:
