@@ -1,5 +1,6 @@
 # Estimator parameters for `train-rough process` (the node reads the same names from its own
-# parameter file, config/node.yaml). Units are in the names; see train_rough_ros/params.py.
+# parameter file, config/node.yaml). Units are in the names; see
+# train_rough_ros/estimation/params.py. A `detector:` section may add the detector's settings.
 model: reduced                  # reduced: wheelsets + axle boxes (32 states); full: 50 states
 track: rigid                    # rigid, or a track file (ballasted: rail + sleeper per wheel, +32)
 filter: steady_state            # steady_state: constant DARE gains; time_varying: full DKF

@@ -27,7 +27,7 @@
     discretization: tustin_prewarped
     q_p_m2: 1.0e-11               # input random walk, m^2 per sample
     q_x: 1.0e-18                  # state process noise per sample
-    r_mps2_sq: -1.0               # measurement noise (m/s^2)^2; -1: default_r_mps2_sq
+    r_mps2_sq: -1.0               # noise (m/s^2)^2; <= 0: the Imu covariance, else the default
     default_r_mps2_sq: 0.0025
     sensor_delay_s: 0.00104       # anti-alias filter group delay of the sensors
     bias_time_constant_s: 5.0     # causal gravity + bias removal

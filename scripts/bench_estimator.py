@@ -18,7 +18,8 @@ from train_rough_ros.estimation.estimator import filter_model, RoughnessEstimato
 from train_rough_ros.estimation.params import load_params
 from train_rough_ros.paths import config_path
 from train_rough_ros.estimation.preprocess import BiasRemover
-from train_rough_ros.app.process import load_inputs, process_bag
+from train_rough_ros.app.process import process_bag
+from train_rough_ros.io.bag import imu_topic, read_bag
 from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario
 from train_rough_ros.sim.simulate import simulate
@@ -26,8 +27,11 @@ from train_rough_ros.model.vehicle import load_vehicle
 
 
 def _filter_us_per_sample(bag, vehicle, params, repeat):
-    instants, table, _, _ = load_inputs(bag, vehicle, params.stamp_tolerance_s)
-    fs = 1e9 / float(np.median(np.diff(instants)))
+    contents = read_bag(bag)
+    series = [contents.imu[imu_topic(s.name)] for s in vehicle.sensors]
+    n_common = min(len(s.stamp_ns) for s in series)
+    table = np.column_stack([s.accel_z_mps2[:n_common] for s in series])
+    fs = 1e9 / float(np.median(np.diff(series[0].stamp_ns)))
     y = BiasRemover(table.shape[1], params.bias_time_constant_s, fs).apply(table)
     n = len(y) if params.filter == 'steady_state' else min(len(y), 10000)
     best = np.inf

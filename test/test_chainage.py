@@ -132,3 +132,16 @@ def test_scale_calibrator_without_information_gives_none():
                             DX_M)
     assert apart.pairs == []
     assert apart.update({0: seen[0], 1: seen[2], 2: seen[2]}) is None
+
+
+def test_invalid_odometry_is_counted_apart_and_does_not_make_later_samples_late():
+    buffer = OdometryBuffer('distance')
+    late = buffer.push(np.array([0.0, 0.1, np.nan, 0.2]), np.array([0.0, 2.0, 3.0, 4.0]),
+                       np.array([20.0, 20.0, 20.0, np.nan]))
+    assert (late, buffer.invalid) == (0, 2)
+    # A NaN speed dropped the 0.2 s sample: 0.15 s is not late, 0.1 s is.
+    assert buffer.push(np.array([0.15, 0.1]), np.array([3.0, 2.0]), np.array([20.0, 20.0])) == 1
+    np.testing.assert_array_equal(buffer.t_s, [0.0, 0.1, 0.15])
+    speed = OdometryBuffer('speed')              # the distance is not used: NaN is fine there
+    speed.push(np.array([0.0, 1.0]), np.array([np.nan, np.nan]), np.array([10.0, 10.0]))
+    assert speed.invalid == 0 and speed.d_m[-1] == 10.0

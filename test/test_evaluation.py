@@ -3,6 +3,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from train_rough_ros.analysis.defects import DefectDetector, defect_zones, write
 from train_rough_ros.errors import UserError
 from train_rough_ros.estimation.binning import bandpass_taps
 from train_rough_ros.evaluation.accuracy import (band_limited_truth, compare, load_profile_csv,
+                                                 median_bias, median_welch_psd,
                                                  weld_separability)
 from train_rough_ros.evaluation.defect_accuracy import (defect_scores, match,
                                                         read_truth_defects)
@@ -147,3 +149,52 @@ def test_scores_count_recall_false_alarms_and_misses():
     assert scores['max_abs_weld_depth_error'] == pytest.approx(0.1)
     assert [(m['chainage_m'], m.get('separability')) for m in scores['missed']] == \
         [(300.0, None), (500.0, 3.0)]
+
+
+@pytest.mark.parametrize('n, nperseg', [(7500, 2048),     # 6 segments: the separability's
+                                        (7501, 2047),     # odd length, no Nyquist bin
+                                        (3100, 2048),     # one segment
+                                        (3072, 1024),     # 5 segments, the last one exact
+                                        (1500, 512),      # 4 segments: median of an even count
+                                        (900, 2048)])     # shorter than a segment
+def test_median_welch_psd_is_scipys(n, nperseg):
+    from scipy import signal
+    rng = np.random.default_rng(n)
+    # A trend and a random walk: the per-segment linear detrend matters.
+    x = 3e-4 + 2e-6 * np.arange(n) + np.cumsum(rng.normal(0.0, 1e-6, n))
+    x[n // 3] += 5e-4                                     # a spike: median != mean
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', UserWarning)      # scipy: nperseg > len(x)
+        _, expected = signal.welch(x, fs=100.0, window='hann', nperseg=nperseg,
+                                   detrend='linear', average='median')
+        _, mean = signal.welch(x, fs=100.0, window='hann', nperseg=nperseg,
+                               detrend='linear', average='mean')
+    got = median_welch_psd(x, 100.0, nperseg)
+    assert got.shape == expected.shape
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * expected.max())
+    if (n - nperseg // 2) // (nperseg - nperseg // 2) > 2:
+        assert np.max(np.abs(got / mean - 1)) > 0.05          # the median, not the mean
+
+
+def test_median_bias_is_the_median_over_the_mean():
+    assert median_bias(1) == median_bias(2) == 1.0
+    assert median_bias(3) == pytest.approx(1 + 1 / 3 - 1 / 2)
+    # Periodogram bins are exponentially distributed: median / mean -> ln 2 for many segments.
+    assert median_bias(2001) == pytest.approx(np.log(2.0), abs=1e-3)
+    rng = np.random.default_rng(3)
+    draws = rng.exponential(1.0, (200000, 7))
+    assert np.mean(np.median(draws, axis=1)) == pytest.approx(median_bias(7), rel=0.01)
+
+
+def test_the_evaluation_imports_no_scipy_signal(tmp_path):
+    """scipy.signal costs ~0.5-1 s of import: the evaluation (and its figure) do without."""
+    _outputs(tmp_path / 'out')
+    script = ('import sys\n'
+              'from train_rough_ros.evaluation.run import evaluate_outputs\n'
+              'evaluate_outputs(sys.argv[1], sys.argv[2], figure=True)\n'
+              "print(sorted(m for m in sys.modules if m.startswith('scipy.signal')))")
+    done = subprocess.run([sys.executable, '-c', script, str(tmp_path / 'out'), str(TRUTH)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == '[]'
+    assert (tmp_path / 'out' / 'roughness.png').is_file()

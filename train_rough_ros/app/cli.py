@@ -11,7 +11,14 @@ import sys
 from ..errors import UserError
 from ..paths import default_vehicle_path
 
+# The filter's matrices are 40 x 40 and its threads are ours: a pool of BLAS threads only
+# competes with them (the filter stage took 2-3x as long under load). Set before numpy
+# loads (nothing above imports it).
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
+
+BAG_HELP = ('the recording: a rosbag2 directory (metadata.yaml + .mcap files), a folder of '
+            '.mcap files or one .mcap file; a file cut short is read up to the cut')
 TRACK_HELP = ("track under the wheels for the filter's model: rigid, ballasted "
               "(config/tracks/) or a track YAML file; default: the parameters' (rigid)")
 
@@ -56,9 +63,13 @@ def _load_run_params(path, track=None):
     if not path and config_path('estimator.yaml').is_file():
         path = config_path('estimator.yaml')
     data = dict(load_yaml(path)) if path else {}
-    detector = detector_params_from_dict(data.pop('detector'), source=str(path)) \
-        if data.get('detector') is not None else DetectorParams()
+    detector = detector_params_from_dict(data.pop('detector', None), source=str(path)) \
+        if path else DetectorParams()
     if isinstance(data.get('estimator'), dict):
+        others = sorted(set(data) - {'estimator'})
+        if others:
+            raise UserError(f'{path}: {others[0]}: unknown section (estimator: and '
+                            'detector: only, or the estimator\'s keys at the top level)')
         data = data['estimator']
     params = params_from_dict(data, source=str(path)) if path else EstimatorParams()
     if track is not None:
@@ -213,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser('process', help='estimate roughness from a bag (offline)')
-    p.add_argument('bag', help='rosbag2 directory (metadata.yaml + .mcap)')
+    p.add_argument('bag', help=BAG_HELP)
     p.add_argument('--vehicle', required=True, help='vehicle YAML file')
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
@@ -222,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_process)
 
     p = sub.add_parser('tune', help='propose the input noise Q_p from the L-curve')
-    p.add_argument('bag', help='rosbag2 directory')
+    p.add_argument('bag', help=BAG_HELP)
     p.add_argument('--vehicle', required=True, help='vehicle YAML file')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
     p.add_argument('--track', help=TRACK_HELP)
@@ -243,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser('replay', help='publish a bag on its topics with its timing')
-    p.add_argument('bag', help='rosbag2 directory')
+    p.add_argument('bag', help=BAG_HELP)
     p.add_argument('--rate', type=float, default=1.0, help='times real time (default 1)')
     p.add_argument('--loop', action='store_true', help='start again at the end')
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..analysis.overview import ProfileOverview
-from ..analysis.spectra import format_wavelength, iso3095_level_db
+from ..analysis.spectra import format_wavelength, iso3095_level_db, MIN_COVERED_FRACTION
 
 COLOURS = {'left': 'C0', 'right': 'C3'}
 TRUTH_COLOUR = '0.55'
@@ -57,7 +57,7 @@ def _rails(overview: ProfileOverview):
 
 
 def _new_figure(width_in: float, height_in: float) -> Figure:
-    """A figure drawn by Agg, without pyplot (no global figure manager to register with)."""
+    """Make a figure drawn by Agg, without pyplot (no global figure manager to register with)."""
     fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
@@ -142,7 +142,8 @@ def _draw_zooms(fig, cells, overview: ProfileOverview, truth) -> None:
         ax.set_title(f'{d.rail} {d.kind} at {d.chainage_m:.1f} m\n'
                      f'{d.depth_m * 1e3:.2f} mm, score {d.score:.2f}', fontsize=8)
         ax.tick_params(labelsize=7)
-        ax.yaxis.set_major_locator(MaxNLocator(5))     # a narrow axes: fewer, readable ticks
+        # A narrow axes: fewer ticks, at round steps.
+        ax.yaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 2.5, 5, 10]))
         ax.set_xlabel('from the defect (m)', fontsize=8)
         if k == 0:
             ax.set_ylabel('roughness (um)', fontsize=8)
@@ -169,6 +170,11 @@ def _draw_spectrum(ax, rail: str, summary: Dict, sections: Sequence) -> None:
         estimate = _mean_level_db(mine[0].table()[1]) if mine else None
         reference = None
         title = '1/3-octave level, energy mean of the sections, defects bridged'
+        if estimate is None or not np.isfinite(estimate).any():
+            estimate = None
+            title = (f'1/3-octave level: no section of {mine[0].section_m:g} m with '
+                     f'{MIN_COVERED_FRACTION:.0%} of its bins known' if mine else
+                     '1/3-octave level: no section')
     positions = np.arange(len(bands))
     if estimate is not None and len(bands):
         ax.plot(positions, estimate, 'o-', color=COLOURS.get(rail, 'C2'), label='estimate')
@@ -224,11 +230,11 @@ def _draw_sections(ax, accumulator):
     starts, levels = accumulator.table()
     bands = accumulator.bands_m
     if not np.isfinite(levels).any():
-        # Short runs: no section of section_m holds enough known bins for a level.
+        # A run shorter than a section (or with gaps): no section has the bins a level needs.
         ax.axis('off')
         ax.text(0.5, 0.5, f'{accumulator.rail} rail: no section of '
-                f'{accumulator.section_m:g} m with enough known bins for its levels',
-                ha='center', transform=ax.transAxes)
+                f'{accumulator.section_m:g} m with {MIN_COVERED_FRACTION:.0%} of its bins '
+                'known (the run is shorter, or has gaps)', ha='center', transform=ax.transAxes)
         return None
     excess = (levels - iso3095_level_db(bands)[None, :]).T
     image = ax.imshow(excess, aspect='auto', origin='lower', cmap='RdYlGn_r', vmin=-15,
@@ -236,7 +242,7 @@ def _draw_sections(ax, accumulator):
                       extent=(starts[0], starts[-1] + accumulator.section_m,
                               -0.5, len(bands) - 0.5))
     ax.set_yticks(range(len(bands)))
-    ax.set_yticklabels([format_wavelength(b) for b in bands], rotation=60, fontsize=7)
+    ax.set_yticklabels([format_wavelength(b) for b in bands], fontsize=7)
     ax.set_ylabel('wavelength')
     ax.set_title(f'{accumulator.rail} rail: 1/3-octave level minus the ISO 3095 limit per '
                  'section (red: rougher than the limit)', fontsize=10)

@@ -36,8 +36,11 @@ class RunOutputs:
         self.overview = ProfileOverview(params.bin_m)
         self.defects: List = []
         self.bins_written = 0
-        # The two rails' detectors run side by side: most of the refinement's time.
+        # The two rails' detectors run side by side (most of the refinement's time), and the
+        # CSV is formatted and written beside them, in order, by a thread of its own.
         self._pool = ThreadPoolExecutor(max_workers=2)
+        self._writer = ThreadPoolExecutor(max_workers=1)
+        self._writes: List = []
 
     @property
     def bands(self) -> np.ndarray:
@@ -53,9 +56,12 @@ class RunOutputs:
         """Feed one block of refined bins to every output."""
         for rail, b in bins.items():
             if len(b.chainage_m):
-                self.csv.push(rail, b.chainage_m, b.roughness_m)
+                self._writes.append(self._writer.submit(self.csv.push, rail, b.chainage_m,
+                                                        b.roughness_m))
                 self.overview.push_bins(rail, b.chainage_m, b.roughness_m)
                 self.bins_written += len(b.chainage_m)
+        while self._writes and self._writes[0].done():
+            self._writes.pop(0).result()            # raise what went wrong, if anything
         found, _ = self.consumers.push(bins, self._pool)
         self._found(found)
 
@@ -66,6 +72,9 @@ class RunOutputs:
     def close(self) -> None:
         """End of the run: last detections and sections, the CSV's last rows."""
         self._pool.shutdown()
+        for job in self._writes:
+            job.result()
+        self._writer.shutdown()
         found, _ = self.consumers.finish()
         self._found(found)
         self.defects.sort(key=lambda d: d.chainage_m)

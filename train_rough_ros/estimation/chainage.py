@@ -29,15 +29,25 @@ class OdometryBuffer:
         self.t_s = np.zeros(0)
         self.d_m = np.zeros(0)
         self.v_mps = np.zeros(0)
+        self.invalid = 0            # samples dropped for a NaN/inf field
 
     def push(self, t_s: np.ndarray, distance_m: np.ndarray, speed_mps: np.ndarray) -> int:
-        """Append samples newer than the last one; returns how many were dropped as late."""
+        """Append samples newer than the last one; returns how many were dropped as late.
+
+        Samples with a NaN/inf stamp or speed (or distance, when the chainage comes from
+        it) are dropped and counted in :attr:`invalid`; they do not move the late threshold.
+        """
         t_s = np.asarray(t_s, dtype=float)
+        distance_m, speed_mps = np.asarray(distance_m, float), np.asarray(speed_mps, float)
+        valid = np.isfinite(t_s) & np.isfinite(speed_mps)
+        if self.source == 'distance':
+            valid &= np.isfinite(distance_m)
+        self.invalid += int((~valid).sum())
+        t_s, distance_m, speed_mps = t_s[valid], distance_m[valid], speed_mps[valid]
         last = self.t_s[-1] if len(self.t_s) else -np.inf
         running = np.maximum.accumulate(np.concatenate([[last], t_s]))[:-1]
-        keep = (t_s > running) & np.isfinite(distance_m) & np.isfinite(speed_mps)
-        t_s, distance_m, speed_mps = t_s[keep], np.asarray(distance_m)[keep], np.asarray(
-            speed_mps)[keep]
+        keep = t_s > running
+        t_s, distance_m, speed_mps = t_s[keep], distance_m[keep], speed_mps[keep]
         if self.source == 'speed' and len(t_s):
             t_prev = self.t_s[-1] if len(self.t_s) else t_s[0]
             v_prev = self.v_mps[-1] if len(self.v_mps) else speed_mps[0]

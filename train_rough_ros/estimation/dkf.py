@@ -30,19 +30,29 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..model.linear import StateSpace
 from ..jit import njit
+from .cache import cached
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lti_run(F, drive, z, n_state, out):
-    """``z_k = F z_{k-1} + drive_k``; writes ``z_k[n_state:]`` into ``out[k]``; returns z."""
+    """``z_k = F z_{k-1} + drive_k``; writes ``z_k[n_state:]`` into ``out[k]``; returns z.
+
+    Written out, not ``F @ z``: the product allocated a vector per sample, half the time.
+    """
+    n = z.shape[0]
+    current, nxt = z.copy(), np.empty_like(z)
     for k in range(drive.shape[0]):
-        z = F @ z + drive[k]
-        out[k] = z[n_state:]
-    return z
+        for i in range(n):
+            total = drive[k, i]
+            for j in range(n):
+                total += F[i, j] * current[j]
+            nxt[i] = total
+        current, nxt = nxt, current
+        out[k] = current[n_state:]
+    return current
 
 
 def warm_up() -> None:
@@ -73,6 +83,7 @@ class Covariances:
 
 def _gain(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Kalman gain ``P H^T (H P H^T + R)^-1`` by a Cholesky solve; returns gain and S."""
+    import scipy.linalg as sla          # here: a cached filter needs none of scipy.linalg
     S = H @ P @ H.T + R
     S = 0.5 * (S + S.T)
     factor = sla.cho_factor(S)
@@ -130,6 +141,7 @@ def steady_state_gains(ss: StateSpace, cov: Covariances, mask: Optional[np.ndarr
     Input stage: ``P_p^-`` solves the DARE of ``(A=I, C=D, Q=Q_p, R)``; state stage: ``P_x^-``
     solves that of ``(A, C, Q_x, R)`` (a tiny floor keeps ``Q_x = 0`` solvable).
     """
+    import scipy.linalg as sla
     if mask is None:
         mask = np.ones(ss.C.shape[0], dtype=bool)
     C, D = ss.C[mask], ss.D[mask]
@@ -170,7 +182,10 @@ class SteadyStateDKF:
         self.ss, self.cov, self.max_hold, self.recover = ss, cov, max_hold, recover
         self.n, self.m = ss.A.shape[0], ss.B.shape[1]
         self.z = np.zeros(self.n + self.m)
-        G_p, G_x, self._P_p, self._P_x = steady_state_gains(ss, cov)
+        G_p, G_x, self._P_p, self._P_x = cached(
+            'steady_state_gains', [np.ascontiguousarray(a).tobytes() for a in (
+                ss.A, ss.B, ss.C, ss.D, cov.q_p, cov.r, np.float64(cov.q_x))],
+            lambda: steady_state_gains(ss, cov))
         A, B, C, D = ss.A, ss.B, ss.C, ss.D
         n, m = self.n, self.m
         F_pp = np.eye(m) - G_p @ (C @ B + D)

@@ -27,6 +27,7 @@ from .dsp import butter2_highpass_sos, sosfilt
 from .dkf import Covariances, DualKalmanFilter, SteadyStateDKF
 from .params import EstimatorParams
 from .preprocess import BiasRemover
+from .cache import cached
 from .binning import bandpass_taps, Bins, ChainageBinner, merge_bins, rails_of_wheels
 from .history import History
 from ..model.track_file import load_track
@@ -41,7 +42,8 @@ class Counters:
     missing_values: int = 0      # a sensor absent from an instant
     invalid_values: int = 0      # NaN / inf readings
     late_samples: int = 0        # Imu instants not newer than what came before
-    late_odometry: int = 0       # odometry samples not newer than the last one, or NaN
+    late_odometry: int = 0       # odometry samples not newer than the last one
+    invalid_odometry: int = 0    # odometry samples with a NaN/inf field
     dropped_no_odometry: int = 0  # instants that waited for odometry longer than allowed
     resets: int = 0              # gaps that restarted the filter
     stopped_samples: int = 0     # below min_speed: nothing binned
@@ -75,7 +77,8 @@ def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str
     """
     full = mdl.full_model(vehicle, track)
     linear = full if model == 'full' else mdl.reduced_model(full)
-    ss = discrete_model(linear, fs_hz, discretization, list(inputs))
+    ss = cached('discrete_model', (vehicle, model, fs_hz, discretization, inputs, track),
+                lambda: discrete_model(linear, fs_hz, discretization, list(inputs)))
     for matrix in (ss.A, ss.B, ss.C, ss.D):
         matrix.setflags(write=False)        # shared by every estimator that asks for it
     return linear, ss
@@ -150,6 +153,7 @@ class RoughnessEstimator:
         self.counters.late_odometry += self.odometry.push(np.atleast_1d(t_s),
                                                           np.atleast_1d(distance_m),
                                                           np.atleast_1d(speed_mps))
+        self.counters.invalid_odometry = self.odometry.invalid
         if self.history is not None:
             odo = self.odometry
             self.history.add_odometry(odo.t_s[before:], odo.d_m[before:], odo.v_mps[before:])

@@ -166,7 +166,13 @@ class FrontEnd:
             self.counters.duplicates[i] += int((~unique).sum())
             for column, series in zip(kept, (s, v, a)):
                 column.append(series[unique])
-        return group_samples(kept[0], kept[1], self.tolerance_ns, kept[2])
+        stamps = kept[0]
+        if len(stamps) > 1 and len(stamps[0]) and all(
+                np.array_equal(stamps[0], s) for s in stamps[1:]):
+            # Every sensor sampled at the same stamps (the usual case): the instants are
+            # those stamps, as group_samples would find them, at a fraction of its cost.
+            return stamps[0], np.column_stack(kept[1]), np.column_stack(kept[2])
+        return group_samples(stamps, kept[1], self.tolerance_ns, kept[2])
 
     def _requeue(self, instants: np.ndarray, table: np.ndarray, arrived: np.ndarray) -> None:
         """Put back instants not yet complete, ahead of anything newer."""

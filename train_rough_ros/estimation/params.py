@@ -91,7 +91,8 @@ def params_from_dict(data: dict, source: str = '<memory>',
 
 def load_params(path) -> EstimatorParams:
     """Load a parameter file (YAML mapping; an ``estimator:`` section is also accepted)."""
-    data = load_yaml(path)
+    data = dict(load_yaml(path))
+    data.pop('detector', None)            # the detector's settings (analysis.defects)
     if 'estimator' in data and isinstance(data['estimator'], dict):
         data = data['estimator']
     return params_from_dict(data, source=str(path))

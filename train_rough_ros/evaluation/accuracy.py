@@ -98,7 +98,7 @@ def median_bias(segments: int) -> float:
 
 
 def median_welch_psd(x: np.ndarray, fs_hz: float, nperseg: int) -> np.ndarray:
-    """One-sided PSD of ``x`` by Welch's method, the median over the segments.
+    """Estimate the one-sided PSD of ``x`` by Welch's method, the median over the segments.
 
     Segments of ``N = nperseg`` samples overlapping by ``N // 2`` (as many as fit, the rest
     dropped), each with its least-squares line removed, then windowed by the periodic Hann

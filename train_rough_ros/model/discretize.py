@@ -28,10 +28,8 @@ from dataclasses import replace
 from typing import Optional, Sequence
 
 import numpy as np
-import scipy.linalg as sla
 
 from .linear import SecondOrderModel, StateSpace, state_space
-from .modes import undamped_modes
 
 METHODS = ('tustin', 'tustin_prewarped')
 # The band edge, as a fraction of the sampling rate, up to which the discrete model is
@@ -50,6 +48,7 @@ def tustin(ss: StateSpace, fs_hz: float) -> StateSpace:
     _check_continuous(ss, fs_hz)
     T = 1.0 / fs_hz
     n = ss.n_states
+    import scipy.linalg as sla        # here: a run with a cached model needs none of it
     lu = sla.lu_factor(np.eye(n) - 0.5 * T * ss.A)
     A_d = sla.lu_solve(lu, np.eye(n) + 0.5 * T * ss.A)
     B_d = sla.lu_solve(lu, T * ss.B)
@@ -97,11 +96,13 @@ def contact_prewarped_model(model: SecondOrderModel, fs_hz: float,
 
 def _undamped_frequencies(model: SecondOrderModel) -> np.ndarray:
     """Return the undamped natural angular frequencies (rad/s), ascending."""
+    from .modes import undamped_modes
     return undamped_modes(model)[0]
 
 
 def _wheelset_modes(model: SecondOrderModel):
     """Return the indices of the undamped modes led by wheelset bounce, and by roll."""
+    from .modes import undamped_modes
     _, phi = undamped_modes(model)
     energy = np.diag(model.M)[:, None] * phi ** 2
     leaders = [model.dof_names[int(np.argmax(e))] for e in energy.T]

@@ -22,7 +22,6 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.optimize import linear_sum_assignment
 
 from .linear import SecondOrderModel
 from .vehicle import SIDES
@@ -125,6 +124,7 @@ def match_poles(model: SecondOrderModel, w_rad_s: np.ndarray, phi: np.ndarray,
                               / np.maximum(w_rad_s, 1e-12)[None, :]))
     cost = 1.0 - mac + 0.1 * np.where(complex_pole[:, None], proximity, 0.0)
     slots = np.repeat(np.arange(len(w_rad_s)), 2)
+    from scipy.optimize import linear_sum_assignment   # only the model summary needs it
     rows, cols = linear_sum_assignment(cost[:, slots])
     owner = np.empty(len(values), dtype=int)
     owner[rows] = slots[cols]

@@ -59,7 +59,7 @@ class _Pass:
         self.topics = [imu_topic(s.name) for s in vehicle.sensors]
         self.front = FrontEnd(len(self.topics), params.stamp_tolerance_s)
         self.waiting: List[Instants] = []
-        self.variances: List[float] = []
+        self.variances: List[float] = [0.0] * len(self.topics)
         self.estimator: Optional[RoughnessEstimator] = None
         self.fs_hz = 0.0
         self.r_from_bag: Optional[float] = None
@@ -72,8 +72,9 @@ class _Pass:
             block = batch.imu.get(topic)
             if block is not None and len(block.stamp_ns):
                 self.front.add_imu(i, block.stamp_ns, block.accel_z_mps2)
-                if len(self.variances) < len(self.topics):
-                    self.variances.append(float(block.variance_mps2_sq[0]))
+                if not self.variances[i]:        # the first given, as the node takes it
+                    given = block.variance_mps2_sq[block.variance_mps2_sq > 0]
+                    self.variances[i] = float(given[0]) if len(given) else 0.0
         if batch.odom is not None and len(batch.odom.stamp_ns):
             self.front.add_odometry(batch.odom.stamp_ns, batch.odom.distance_m,
                                     batch.odom.speed_mps)

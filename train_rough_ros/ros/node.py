@@ -120,7 +120,9 @@ class RoughnessNode:
         n.declare_parameter('max_speed_mps', 20.0,
                             d('line speed; sets the band\'s short end: v_max / '
                               f'({BAND_FRACTION_OF_FS} fs)'))
-        n.declare_parameter('r_mps2_sq', -1.0, d('measurement noise (m/s^2)^2; -1: default'))
+        n.declare_parameter('r_mps2_sq', -1.0,
+                            d('measurement noise (m/s^2)^2; <= 0: the Imu covariance, else '
+                              'default_r_mps2_sq'))
         n.declare_parameter('shortest_wavelength_m', 0.0, d('band short end; 0: from speed'))
         n.declare_parameter('processing_period_s', 0.05, d('how often buffered samples run'))
         n.declare_parameter('group_hold_s', 1.0, d('wait for a silent sensor this long'))
