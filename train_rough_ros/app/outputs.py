@@ -41,6 +41,7 @@ class RunOutputs:
         self._pool = ThreadPoolExecutor(max_workers=2)
         self._writer = ThreadPoolExecutor(max_workers=1)
         self._writes: List = []
+        self._detecting: List = []
 
     @property
     def bands(self) -> np.ndarray:
@@ -53,7 +54,13 @@ class RunOutputs:
         return self.consumers.level_table()
 
     def push(self, bins: Dict[str, Bins]) -> None:
-        """Feed one block of refined bins to every output."""
+        """Feed one block of refined bins to every output.
+
+        The rails' detectors work on this block while the caller bins the next: their
+        detections reach the overview at the next call, before the next block's bins (its
+        zooms take defects up to 25 m after their bins).
+        """
+        self._collect()
         for rail, b in bins.items():
             if len(b.chainage_m):
                 self._writes.append(self._writer.submit(self.csv.push, rail, b.chainage_m,
@@ -62,8 +69,15 @@ class RunOutputs:
                 self.bins_written += len(b.chainage_m)
         while self._writes and self._writes[0].done():
             self._writes.pop(0).result()            # raise what went wrong, if anything
-        found, _ = self.consumers.push(bins, self._pool)
-        self._found(found)
+        self._detecting = [self._pool.submit(self.consumers.push_rail, rail, b)
+                           for rail, b in bins.items() if len(b.chainage_m)]
+
+    def _collect(self) -> None:
+        """Wait for the detectors' work on the previous block; hand on what they found."""
+        for job in self._detecting:
+            found, _ = job.result()
+            self._found(found)
+        self._detecting = []
 
     def _found(self, defects) -> None:
         self.defects += defects
@@ -71,6 +85,7 @@ class RunOutputs:
 
     def close(self) -> None:
         """End of the run: last detections and sections, the CSV's last rows."""
+        self._collect()
         self._pool.shutdown()
         for job in self._writes:
             job.result()

@@ -44,13 +44,14 @@ class BinConsumers:
         """
         items = [(rail, b) for rail, b in bins.items() if len(b.chainage_m)]
         if pool is not None and len(items) > 1:
-            results = list(pool.map(lambda item: self._push_rail(*item), items))
+            results = list(pool.map(lambda item: self.push_rail(*item), items))
         else:
-            results = [self._push_rail(rail, b) for rail, b in items]
+            results = [self.push_rail(rail, b) for rail, b in items]
         return ([d for found, _ in results for d in found],
                 [s for _, done in results for s in done])
 
-    def _push_rail(self, rail: str, bins: Bins) -> Tuple[List[Defect], List[Section]]:
+    def push_rail(self, rail: str, bins: Bins) -> Tuple[List[Defect], List[Section]]:
+        """Feed one rail's finished bins (callable from a thread: each rail is its own)."""
         found = self.detectors[rail].push(bins.chainage_m, bins.roughness_m)
         accumulator = self.sections[rail]
         accumulator.push_defects(found)
