@@ -514,6 +514,35 @@ class _Merger:
         return np.concatenate([p[name] for p in parts]) if parts else np.zeros(0, np.int64)
 
 
+def merge_batches(batches: Sequence[Batch]) -> Batch:
+    """One batch of several consecutive ones (their messages in order)."""
+    if len(batches) == 1:
+        return batches[0]
+    imu = {}
+    for topic in dict.fromkeys(t for b in batches for t in b.imu):
+        parts = [b.imu[topic] for b in batches if topic in b.imu]
+        imu[topic] = ImuBlock(*(np.concatenate([getattr(p, name) for p in parts]) for name in
+                                ('stamp_ns', 'accel_z_mps2', 'variance_mps2_sq')),
+                              list(dict.fromkeys(f for p in parts for f in p.frame_ids)),
+                              np.concatenate([p.log_time_ns for p in parts]))
+    odoms = [b.odom for b in batches if b.odom is not None]
+    odom = OdomBlock(*(np.concatenate([getattr(o, name) for o in odoms]) for name in
+                       ('stamp_ns', 'distance_m', 'speed_mps', 'log_time_ns'))) if odoms else None
+    return Batch(imu, odom, batches[-1].end_log_time_ns, batches[-1].bytes_done)
+
+
+def coalesced(batches: Iterator[Batch], count: int) -> Iterator[Batch]:
+    """Batches of ``count`` consecutive ones: fewer, larger steps for whoever consumes them."""
+    group: List[Batch] = []
+    for batch in batches:
+        group.append(batch)
+        if len(group) == count:
+            yield merge_batches(group)
+            group = []
+    if group:
+        yield merge_batches(group)
+
+
 class BagStream:
     """A recording read chunk by chunk, in log-time order across topics, chunks and files.
 

@@ -24,8 +24,10 @@ from ..estimation.frontend import FrontEnd, Instants
 from ..estimation.history import History
 from ..estimation.params import EstimatorParams
 from ..io.bag import imu_topic
+from ..io.mcap_stream import coalesced
 from ..model.vehicle import Vehicle
 
+CHUNKS_PER_STEP = 4            # chunks of the recording per step of the pass
 WARM_UP_INSTANTS = 2000        # instants that fix the sampling rate (2 s at 1 kHz)
 MIN_INSTANTS = 1000            # fewer: too short to process
 
@@ -141,7 +143,9 @@ def first_pass(stream, vehicle: Vehicle, params: EstimatorParams, history_dir: P
     state = _Pass(stream, vehicle, params, history_dir)
     total = max(stream.total_bytes, 1)
     # The reader's merge of the chunks' columns runs in its own thread too: off the filter's.
-    for batch in in_background(stream.batches(), name='batches'):
+    # Four chunks (~6 s of data) a step: the front end's and the estimator's per-step cost,
+    # numpy calls on small arrays under the interpreter lock, is paid a quarter as often.
+    for batch in in_background(coalesced(stream.batches(), CHUNKS_PER_STEP), name='batches'):
         state.feed(batch)
         if progress:
             progress(min(batch.bytes_done / total, 1.0))
