@@ -71,6 +71,20 @@ def test_missing_outputs_are_bridged_and_outages_survived():
         assert np.corrcoef(est[lo:hi], ref[lo:hi])[0, 1] > 0.95
 
 
+def test_sparse_missing_samples_are_bridged_alike_in_any_chunking():
+    """Runs of missing samples are counted consecutively: the result does not depend on where
+    the calls split (a count carried over measured samples once put zeros where a hold was).
+    """
+    ss = _two_mass_system()
+    _, y = _simulate(ss, n=3000, seed=2)
+    y[np.random.default_rng(0).choice(3000, 150, replace=False), 0] = np.nan
+    cov = Covariances(q_p=np.array([1.0]), q_x=1e-12, r=np.full(2, 1e-4))
+    one = SteadyStateDKF(ss, cov).run(y.copy(), blank=False)
+    chunked = SteadyStateDKF(ss, cov)
+    parts = np.vstack([chunked.run(y[i:i + 50].copy(), blank=False) for i in range(0, 3000, 50)])
+    np.testing.assert_array_equal(parts, one)
+
+
 def test_filter_stays_bounded_with_incomplete_samples():
     """5 % of one output missing: bridged, the filter stays time-invariant and bounded."""
     ss = _two_mass_system()

@@ -215,6 +215,9 @@ class SteadyStateDKF:
         for k in np.flatnonzero(~measured.all(axis=1)):
             if k > 0:
                 self._last = np.where(measured[k - 1], Y[k - 1], self._last)
+                # A run of missing samples ends with a sample: count consecutive ones only
+                # (as the end of a call does), or the count would depend on the chunking.
+                self._missing_run[measured[k - 1]] = 0
             gap = ~measured[k]
             self._missing_run[gap] += 1
             self._missing_run[~gap] = 0
