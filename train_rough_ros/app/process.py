@@ -55,7 +55,9 @@ class Stages:
 def open_recording(bag_dir: Path, vehicle: Vehicle) -> BagStream:
     """Open the recording for ``vehicle``'s sensors; one-line errors for what is missing."""
     topics = [imu_topic(s.name) for s in vehicle.sensors]
-    stream = BagStream(bag_dir, imu_topics=None, odom_topic=ODOM_TOPIC)
+    # Chunk CRCs are checked in files cut short (where a chunk may be half written), not in
+    # intact ones: a third of the reading's time, as mcap's and rosbag2's readers do.
+    stream = BagStream(bag_dir, imu_topics=None, odom_topic=ODOM_TOPIC, verify_crc=False)
     types = stream.topic_types
     imu = sorted(t for t, kind in types.items() if kind == 'sensor_msgs/msg/Imu')
     if not imu:
@@ -67,9 +69,8 @@ def open_recording(bag_dir: Path, vehicle: Vehicle) -> BagStream:
                         f"{', '.join(imu)})")
     if types.get(ODOM_TOPIC) != ODOM_TYPE:
         raise UserError(f'{bag_dir}: no {ODOM_TOPIC} ({ODOM_TYPE}) topic in the recording')
-    # Chunk CRCs are checked in files cut short (where a chunk may be half written), not in
-    # intact ones: a third of the reading's time, as mcap's and rosbag2's readers do.
-    return BagStream(bag_dir, imu_topics=topics, odom_topic=ODOM_TOPIC, verify_crc=False)
+    stream.select_imu(topics)             # the vehicle's sensors only, from one index
+    return stream
 
 
 def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,

@@ -607,6 +607,12 @@ class BagStream:
             f'{(last_ns - self.start_ns) * 1e-9:.3f} s after the start; the rest '
             f'({info.size - info.cut_at} bytes) is lost')
 
+    def select_imu(self, imu_topics: Sequence[str]) -> None:
+        """Read only these Imu topics from now on (checked as at construction)."""
+        self._check_topics(imu_topics)
+        self._imu_topics = set(imu_topics)
+        self._kinds.clear()
+
     def _check_topics(self, imu_topics: Optional[Sequence[str]]) -> None:
         for topic in imu_topics or ():
             if topic not in self.topic_types:
