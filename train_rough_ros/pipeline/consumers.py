@@ -36,17 +36,9 @@ class BinConsumers:
                          for rail in rails}
         self.levels = {rail: LevelMonitor(self.bands) for rail in rails}
 
-    def push(self, bins: Dict[str, Bins], pool=None) -> Tuple[List[Defect], List[Section]]:
-        """Feed finished bins; returns the defects found and the sections completed.
-
-        ``pool`` (a ``concurrent.futures`` executor): the rails in parallel, each rail's
-        detector and sections being its own (numpy's FFTs and partitions release the GIL).
-        """
-        items = [(rail, b) for rail, b in bins.items() if len(b.chainage_m)]
-        if pool is not None and len(items) > 1:
-            results = list(pool.map(lambda item: self.push_rail(*item), items))
-        else:
-            results = [self.push_rail(rail, b) for rail, b in items]
+    def push(self, bins: Dict[str, Bins]) -> Tuple[List[Defect], List[Section]]:
+        """Feed finished bins; returns the defects found and the sections completed."""
+        results = [self.push_rail(rail, b) for rail, b in bins.items() if len(b.chainage_m)]
         return ([d for found, _ in results for d in found],
                 [s for _, done in results for s in done])
 

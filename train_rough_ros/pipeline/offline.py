@@ -44,6 +44,20 @@ class FirstPass:
     last_t_s: float
 
 
+def sensor_blocks(batch, topics):
+    """``(sensor index, ImuBlock)`` of the batch's non-empty blocks, in the vehicle's order."""
+    for i, topic in enumerate(topics):
+        block = batch.imu.get(topic)
+        if block is not None and len(block.stamp_ns):
+            yield i, block
+
+
+def given_variance(block) -> float:
+    """Return the first measurement variance the block's messages carry (0: none)."""
+    given = block.variance_mps2_sq[block.variance_mps2_sq > 0]
+    return float(given[0]) if len(given) else 0.0
+
+
 def rounded_rate_hz(fs_hz: float) -> float:
     """Round the sampling rate to 9 digits: 1 kHz in ns stamps gives 999.9999999999998 or 1000.
 
@@ -70,13 +84,10 @@ class _Pass:
 
     def feed(self, batch) -> None:
         """Give one batch of messages to the front end and pass on what is complete."""
-        for i, topic in enumerate(self.topics):
-            block = batch.imu.get(topic)
-            if block is not None and len(block.stamp_ns):
-                self.front.add_imu(i, block.stamp_ns, block.accel_z_mps2)
-                if not self.variances[i]:        # the first given, as the node takes it
-                    given = block.variance_mps2_sq[block.variance_mps2_sq > 0]
-                    self.variances[i] = float(given[0]) if len(given) else 0.0
+        for i, block in sensor_blocks(batch, self.topics):
+            self.front.add_imu(i, block.stamp_ns, block.accel_z_mps2)
+            if not self.variances[i]:            # the first given, as the node takes it
+                self.variances[i] = given_variance(block)
         if batch.odom is not None and len(batch.odom.stamp_ns):
             self.front.add_odometry(batch.odom.stamp_ns, batch.odom.distance_m,
                                     batch.odom.speed_mps)
@@ -169,11 +180,9 @@ def live_bins(stream, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
     topics = [imu_topic(s.name) for s in vehicle.sensors]
     bins, defects = {}, []
     for batch in stream.batches():
-        for i, topic in enumerate(topics):
-            block = batch.imu.get(topic)
-            if block is not None and len(block.stamp_ns):
-                live.add_imu_batch(i, block.stamp_ns, block.accel_z_mps2, np.full(
-                    len(block.stamp_ns), np.nan), float(block.variance_mps2_sq[0]))
+        for i, block in sensor_blocks(batch, topics):
+            live.add_imu_batch(i, block.stamp_ns, block.accel_z_mps2,
+                               np.full(len(block.stamp_ns), np.nan), given_variance(block))
         if batch.odom is not None and len(batch.odom.stamp_ns):
             live.add_odometry(batch.odom.stamp_ns, batch.odom.distance_m, batch.odom.speed_mps)
         out = live.process()
