@@ -4,11 +4,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from scipy import signal
+import yaml
 
 from train_rough_ros.model import linear as mdl
+from train_rough_ros.model.linear import Track
+from train_rough_ros.sim.output import write_simulation
 from train_rough_ros.sim.scenario import load_scenario, Sensors
 from train_rough_ros.sim.simulate import simulate
 from train_rough_ros.sim.rails import Defect, synthesize_profile, target_level_db
+from train_rough_ros.sim.track_line import TrackVariation, Void, Zone, void_span_m
 from train_rough_ros.sim.truth import build_truth_system, static_equilibrium
 from train_rough_ros.analysis.spectra import third_octave_centres_m, third_octave_levels_db
 from train_rough_ros.model.vehicle import GRAVITY_MPS2
@@ -134,3 +138,113 @@ def test_truth_differs_from_linear_model_except_for_tiny_roughness(
         assert error < 0.05, error
     else:
         assert error > 0.15, error
+
+
+# --- a track whose support stiffness varies along the line (sim/track_line.py) -------------
+
+BALLASTED = Track()        # the values of config/tracks/ballasted.yaml
+
+
+def _reference_run():
+    """12 m with roughness and one squat: the run fingerprinted before the track could vary."""
+    return _short(length_m=12.0, run_in_m=2.0, level_offset_db=-6.0,
+                  defects=(Defect(8.0, 'left', 'squat', 0.1e-3, 0.05),))
+
+
+def _fingerprint(accel):
+    return [accel[:, 0].sum(), ((accel - accel.mean(axis=0)) ** 2).sum(), accel[301, 1],
+            accel[457, 5], accel[599, 7]]
+
+
+@pytest.mark.parametrize('track, expected', [
+    (None, [5901.67727788263, 776306.5747482738, 2.84058094852447, 10.037227084090322,
+            10.008888686335176]),
+    (BALLASTED, [5924.54664013181, 6192.919983617694, 7.97038271765999, 10.03729481697799,
+                 10.008894395145157]),
+])
+def test_without_track_variation_the_truth_is_as_before(track, expected):
+    """The numbers the simulator gave before the varying track existed, to 1e-12."""
+    result = simulate(replace(_reference_run(), track=track))
+    assert _fingerprint(result.accel_mps2) == pytest.approx(expected, rel=1e-12, abs=0)
+    if track is not None:
+        # A variation that varies nothing goes through the varying path: the same bits.
+        same = simulate(replace(_reference_run(), track=track, track_variation=TrackVariation()))
+        assert np.array_equal(same.accel_mps2, result.accel_mps2)
+
+
+def _smooth_track(**variation):
+    return _short(random_roughness=False, length_m=40.0, sensors=QUIET, track=BALLASTED,
+                  track_variation=TrackVariation(**variation))
+
+
+def test_start_is_in_equilibrium_on_the_stiffness_under_the_wheels():
+    zone = Zone(from_m=-1000.0, to_m=1000.0, pad_factor=3.0, ballast_factor=4.0)
+    result = simulate(replace(_smooth_track(zones=(zone,)), length_m=10.0))
+    assert np.abs(result.accel_mps2 - GRAVITY_MPS2).max() < 1e-6
+
+
+def _amplitude_at(result, frequency_hz):
+    """Amplitude spectrum of every sensor (m/s^2), Hann window, at ``frequency_hz``."""
+    fs = result.scenario.sensors.rate_hz
+    data = result.accel_mps2[int(0.5 * fs):]            # past the start
+    data = (data - data.mean(axis=0)) * np.hanning(len(data))[:, None]
+    spectrum = 2 * np.abs(np.fft.rfft(data, axis=0)) / np.hanning(len(data)).sum()
+    f = np.fft.rfftfreq(len(data), 1 / fs)
+    return spectrum, f, spectrum[np.argmin(np.abs(f - frequency_hz))]
+
+
+@pytest.mark.parametrize('spacing_m', [0.6, 0.65])
+def test_sleeper_passing_makes_a_line_at_v_over_spacing_on_a_smooth_rail(spacing_m):
+    v = 20.0
+    noisy = Sensors()                                  # as recorded: noise and bias
+    modulated = simulate(replace(_smooth_track(pad_modulation=0.05,
+                                               sleeper_spacing_m=spacing_m), sensors=noisy))
+    flat = simulate(replace(_smooth_track(sleeper_spacing_m=spacing_m), sensors=noisy))
+    spectrum, f, line = _amplitude_at(modulated, v / spacing_m)
+    _, _, nothing = _amplitude_at(flat, v / spacing_m)
+    band = (f > 5.0) & (f < 300.0)
+    assert np.all(np.abs(f[band][np.argmax(spectrum[band], axis=0)] - v / spacing_m) < 1.0)
+    assert np.all(line > 0.5) and np.all(nothing < 0.02), (line, nothing)
+
+
+def test_a_voided_sleeper_jolts_each_wheel_where_it_passes(coach):
+    v, void = 20.0, Void(chainage_m=30.0, sleepers=2, factor=0.3)
+    result = simulate(replace(_smooth_track(voids=(void,)), length_m=45.0))
+    start_m, end_m = void_span_m(void, 0.6, 0.0)
+    fs = result.scenario.sensors.rate_hz
+    t_s = np.arange(len(result.accel_mps2)) / fs
+    offsets_m = coach.wheelset_offsets_m
+    first_s = (start_m - 0.5 - max(offsets_m)) / v            # before the first wheel meets it
+    for i, sensor in enumerate(coach.sensors):
+        response = np.abs(result.accel_mps2[:, i] - GRAVITY_MPS2)
+        x_m = v * t_s + offsets_m[sensor.wheelset - 1]       # where this sensor's wheel is
+        assert response[t_s < first_s].max() < 1e-6
+        assert response.max() > 5.0                          # a jolt, not a ripple
+        # It jumps where its own wheel meets the voided sleepers, and peaks as it leaves them.
+        assert abs(x_m[np.argmax(response > 0.1 * response.max())] - start_m) < 0.3
+        assert start_m < x_m[np.argmax(response)] < end_m + 0.6, sensor.name
+
+
+def test_truth_files_hold_the_track_along_the_line(tmp_path):
+    void = Void(chainage_m=20.0, sleepers=1, factor=0.2)
+    zone = Zone(from_m=24.0, to_m=26.0, pad_factor=2.0, ballast_factor=3.0, transition_m=1.0)
+    scenario = replace(_smooth_track(pad_modulation=0.1, voids=(void,), zones=(zone,)),
+                       length_m=8.0, start_chainage_m=15.0)
+    result = simulate(scenario)
+    write_simulation(result, tmp_path / 'bag')
+    truth = tmp_path / 'bag' / 'truth'
+    lines = (truth / 'track.csv').read_text().splitlines()
+    assert lines[0] == 'chainage_m,pad_stiffness_n_per_m,ballast_stiffness_n_per_m'
+    table = np.loadtxt(truth / 'track.csv', delimiter=',', skiprows=1)
+    assert np.allclose(np.diff(table[:, 0]), 0.01)
+    offsets_m = result.vehicle.wheelset_offsets_m          # the line under every wheel
+    assert table[0, 0] <= 15.0 + min(offsets_m) and table[-1, 0] >= 23.0 + max(offsets_m)
+    line = result.track_line
+    assert np.allclose(table[:, 1], line.pad_stiffness_n_per_m(table[:, 0]), rtol=1e-6)
+    assert np.allclose(table[:, 2], line.ballast_stiffness_n_per_m(table[:, 0]), rtol=1e-6)
+    written = yaml.safe_load((truth / 'scenario.yaml').read_text())['track_variation']
+    assert written['voids'] == [{'chainage_m': 20.0, 'sleepers': 1, 'factor': 0.2}]
+    assert written['zones'][0]['transition_m'] == 1.0 and written['pad_modulation'] == 0.1
+    rigid = simulate(replace(scenario, track=None, track_variation=None, length_m=2.0))
+    write_simulation(rigid, tmp_path / 'rigid')
+    assert not (tmp_path / 'rigid' / 'truth' / 'track.csv').exists()

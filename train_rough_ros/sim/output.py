@@ -17,6 +17,18 @@ def _write_profile_csv(path: Path, x_m: np.ndarray, left_m: np.ndarray, right_m:
                header='chainage_m,left_m,right_m', comments='')
 
 
+TRACK_DX_M = 0.01        # truth/track.csv grid: 60 points per 0.6 m sleeper bay, ~3.5 MB per km
+
+
+def _write_track_csv(path: Path, result: SimulationResult) -> None:
+    """Write the support stiffness along the line (``track_line``) on a 1 cm grid."""
+    rails, line = result.rails, result.track_line
+    x = rails.x_m[::max(1, int(round(TRACK_DX_M / rails.dx_m)))]
+    table = np.column_stack([x, line.pad_stiffness_n_per_m(x), line.ballast_stiffness_n_per_m(x)])
+    np.savetxt(path, table, delimiter=',', fmt=['%.4f', '%.6e', '%.6e'],
+               header='chainage_m,pad_stiffness_n_per_m,ballast_stiffness_n_per_m', comments='')
+
+
 def write_simulation(result: SimulationResult, bag_dir,
                      progress: Optional[Callable[[float], None]] = None) -> Path:
     """Write ``result`` to the new bag directory ``bag_dir`` (refuses to overwrite a bag)."""
@@ -68,6 +80,8 @@ def _write_truth(result: SimulationResult, truth: Path) -> None:
         stream.write('wheel,start_chainage_m,end_chainage_m\n')
         for wheel, start_m, end_m in result.contact_loss_intervals:
             stream.write(f'{wheel},{start_m:.4f},{end_m:.4f}\n')
+    if result.track_line is not None:
+        _write_track_csv(truth / 'track.csv', result)
     shutil.copyfile(result.vehicle.source, truth / 'vehicle.yaml')
     scenario = result.scenario.to_dict()
     scenario['run'] = result.summary()

@@ -1,7 +1,9 @@
 """Simulation scenarios: YAML files in ``config/scenarios/``, validated into dataclasses.
 
-A scenario says which vehicle runs how far, how fast, on what rails, and what its sensors
-and odometry are like. Unknown keys and bad values are one-line ``UserError``s.
+A scenario says which vehicle runs how far, how fast, on what rails and track (``track:``,
+the filter's track description; ``track_variation:``, the simulator's own stiffness variation
+along the line, :mod:`.track_line`), and what its sensors and odometry are like. Unknown keys
+and bad values are one-line ``UserError``s.
 """
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,6 +18,7 @@ from ..model.linear import Track
 from ..model.track_file import load_track, track_from_dict
 from ..paths import config_path
 from .rails import DEFECT_KINDS, Defect, RAILS
+from .track_line import TrackVariation, Void, Zone
 
 SPEED_PROFILES = ('constant', 'ramp', 'sinusoidal', 'stop_and_go')
 
@@ -117,6 +120,7 @@ class Scenario:
     shortest_wavelength_m: float = 0.01
     defects: Tuple[Defect, ...] = ()
     track: Optional[Track] = None
+    track_variation: Optional[TrackVariation] = None   # only with a track
     sensors: Sensors = field(default_factory=Sensors)
     odometry: Odometry = field(default_factory=Odometry)
     internal_rate_hz: float = 20000.0
@@ -166,6 +170,14 @@ _NUMBERS = {
                 'bias_std_mps2': _NONNEGATIVE, 'gain_error_std': _NONNEGATIVE},
     'odometry': {'rate_hz': _POSITIVE, 'scale_error': dict(low=-1.0, low_open=True)},
     'defects': {'chainage_m': _SIGNED, 'depth_m': _POSITIVE, 'length_m': _POSITIVE},
+    'track_variation': {'sleeper_spacing_m': dict(low=0.2, high=2.0), 'sleeper_phase_m': _SIGNED,
+                        'pad_modulation': dict(low=0.0, high=0.9),
+                        'ballast_variation': dict(low=0.0, high=0.5),
+                        'ballast_correlation_m': dict(low=0.1), 'variation_seed': _SEED},
+    'zones': {'from_m': _SIGNED, 'to_m': _SIGNED, 'pad_factor': _POSITIVE,
+              'ballast_factor': _POSITIVE, 'transition_m': _NONNEGATIVE},
+    'voids': {'chainage_m': _SIGNED, 'sleepers': dict(low=1, integer=True),
+              'factor': dict(low=0.0, high=1.0, low_open=True)},
 }
 _SECTIONS = {'speed': SpeedProfile, 'sensors': Sensors, 'odometry': Odometry}
 _DEFECT_KEYS = ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'peak')
@@ -226,6 +238,43 @@ def _track(source: str, value) -> Optional[Track]:
     return track_from_dict(value, source)
 
 
+def _entries(source: str, key: str, entries, cls, required: Tuple[str, ...]) -> tuple:
+    """Validate a list of mappings (``zones``, ``voids``) into ``cls`` instances."""
+    if entries is None:
+        return ()
+    if not isinstance(entries, list):
+        fail(source, key, 'expected a list')
+    section = key.rsplit('.', 1)[-1]
+    out = []
+    for i, entry in enumerate(entries):
+        name = f'{key}[{i}]'
+        check_keys(entry, allowed=tuple(_NUMBERS[section]), required=required, source=source,
+                   section=name)
+        out.append(cls(**{field_name: _number(value, f'{name}.{field_name}', source, section)
+                          for field_name, value in entry.items()}))
+    return tuple(out)
+
+
+def _track_variation(source: str, data, track: Optional[Track]) -> Optional[TrackVariation]:
+    """Read ``track_variation:`` (:mod:`.track_line`); it needs a flexible ``track:``."""
+    if data is None:
+        return None
+    key = 'track_variation'
+    check_keys(data, allowed=tuple(_NUMBERS[key]) + ('zones', 'voids'), source=source,
+               section=key)
+    if track is None:
+        fail(source, key, 'needs a flexible track (a track: section, not rigid)')
+    zones = _entries(source, f'{key}.zones', data.get('zones'), Zone, ('from_m', 'to_m'))
+    for i, zone in enumerate(zones):
+        if zone.to_m <= zone.from_m:
+            fail(source, f'{key}.zones[{i}].to_m', f'must be > from_m ({zone.from_m:g}), '
+                 f'got {zone.to_m:g}')
+    voids = _entries(source, f'{key}.voids', data.get('voids'), Void, ('chainage_m', 'sleepers'))
+    numbers = {name: _number(value, f'{key}.{name}', source, key)
+               for name, value in data.items() if name not in ('zones', 'voids')}
+    return TrackVariation(**numbers, zones=zones, voids=voids)
+
+
 def _top_level(source: str, data: dict) -> dict:
     """Validate the top-level scalars of a scenario (text, flags, numbers)."""
     values = {}
@@ -243,11 +292,13 @@ def _top_level(source: str, data: dict) -> dict:
 def scenario_from_dict(data: dict, source: str = '<memory>') -> Scenario:
     """Validate a parsed scenario file."""
     check_keys(data, allowed=_TEXT + _FLAGS + tuple(_NUMBERS['']) + tuple(_SECTIONS)
-               + ('defects', 'track'), required=('name', 'vehicle', 'length_m', 'speed'),
-               source=source)
+               + ('defects', 'track', 'track_variation'),
+               required=('name', 'vehicle', 'length_m', 'speed'), source=source)
+    track = _track(source, data.get('track'))
     scenario = Scenario(
-        **_top_level(source, data), defects=_defects(source, data.get('defects')),
-        track=_track(source, data.get('track')), source=source,
+        **_top_level(source, data), defects=_defects(source, data.get('defects')), track=track,
+        track_variation=_track_variation(source, data.get('track_variation'), track),
+        source=source,
         **{key: _section(source, key, data.get(key), cls) for key, cls in _SECTIONS.items()})
     speed = scenario.speed
     if speed.kind == 'sinusoidal' and speed.amplitude_mps >= speed.speed_mps:

@@ -14,6 +14,7 @@ from scipy import signal
 from ..model.vehicle import GRAVITY_MPS2, Vehicle, load_vehicle, rail_of_wheel
 from .scenario import Scenario
 from .rails import RAILS, RailProfiles, make_rails
+from .track_line import TrackLine
 from .truth import TruthIntegrator, build_truth_system
 
 CHUNK_S = 1.0
@@ -25,7 +26,8 @@ class SimulationResult:
 
     ``imu_time_s`` (n,), ``accel_mps2`` (n, n_sensors) specific force as the sensors report
     it; ``odom_time_s`` (m,), ``odom_distance_m`` and ``odom_speed_mps`` (m,) as odometry
-    reports them (scale error included); ``true_distance_m`` (m,) without it.
+    reports them (scale error included); ``true_distance_m`` (m,) without it;
+    ``track_line`` the flexible track's support stiffness along the line (None: rigid track).
     """
 
     scenario: Scenario
@@ -45,6 +47,7 @@ class SimulationResult:
     sensor_names: List[str]
     # (wheel, first_chainage_m, last_chainage_m) of every stretch a wheel was off the rail.
     contact_loss_intervals: List[Tuple[int, float, float]] = field(default_factory=list)
+    track_line: Optional[TrackLine] = None          # the support stiffness along the line
 
     @property
     def duration_s(self) -> float:
@@ -110,7 +113,42 @@ def _rails(scenario: Scenario, vehicle: Vehicle, offsets_m: np.ndarray,
                       random=scenario.random_roughness)
 
 
-def _run_truth(scenario: Scenario, vehicle: Vehicle, rails: RailProfiles, motion: _Motion,
+class _WheelInputs:
+    """What the wheels meet at their chainages: the contact profile, its rate, the track.
+
+    A varying track's stiffness changes from nominal are sampled once on the rails' grid and
+    interpolated per wheel, as the roughness is.
+    """
+
+    def __init__(self, rails: RailProfiles, line: Optional[TrackLine]):
+        self.rails = rails
+        self.rail_row = [RAILS.index(rail_of_wheel(w)) for w in range(8)]  # of rails.contact_m
+        self.slope = np.gradient(rails.contact_m, rails.dx_m, axis=1)
+        self.delta_n_per_m = None
+        if line is not None and line.variation is not None:
+            track = line.track
+            self.delta_n_per_m = (
+                line.pad_stiffness_n_per_m(rails.x_m) - track.pad_stiffness_n_per_m,
+                line.ballast_stiffness_n_per_m(rails.x_m) - track.ballast_stiffness_n_per_m)
+
+    def roughness(self, x_w: np.ndarray, v_mps: np.ndarray):
+        """Contact profile (m) and its rate (m/s) under the wheels at ``x_w`` (n, 8)."""
+        rails = self.rails
+        r_half, rd_half = np.empty_like(x_w), np.empty_like(x_w)
+        for w in range(8):
+            r_half[:, w] = np.interp(x_w[:, w], rails.x_m, rails.contact_m[self.rail_row[w]])
+            rd_half[:, w] = np.interp(x_w[:, w], rails.x_m, self.slope[self.rail_row[w]]) * v_mps
+        return r_half, rd_half
+
+    def stiffness_delta(self, x_w: np.ndarray):
+        """Pad and ballast stiffness changes (N/m), (n, 8) each, at ``x_w``; None: constant."""
+        if self.delta_n_per_m is None:
+            return None
+        return tuple(np.column_stack([np.interp(x_w[:, w], self.rails.x_m, delta)
+                                      for w in range(8)]) for delta in self.delta_n_per_m)
+
+
+def _run_truth(scenario: Scenario, vehicle: Vehicle, inputs: _WheelInputs, motion: _Motion,
                offsets_m: np.ndarray, progress):
     """Integrate the truth model chunk by chunk; sense the axle boxes through the AA filter.
 
@@ -118,9 +156,9 @@ def _run_truth(scenario: Scenario, vehicle: Vehicle, rails: RailProfiles, motion
     force (8,), its count of steps off the rail (8,) and where they were.
     """
     fs, decimation = scenario.sensors.rate_hz, motion.decimation
-    rail_row = [RAILS.index(rail_of_wheel(w)) for w in range(8)]    # row of rails.contact_m
-    slope = np.gradient(rails.contact_m, rails.dx_m, axis=1)
-    integrator = TruthIntegrator(build_truth_system(vehicle, scenario.track), motion.internal_hz)
+    start_delta = inputs.stiffness_delta(scenario.start_chainage_m + offsets_m[None, :])
+    integrator = TruthIntegrator(build_truth_system(vehicle, scenario.track), motion.internal_hz,
+                                 None if start_delta is None else [d[0] for d in start_delta])
     sos = _anti_alias(scenario.sensors, motion.internal_hz)
     # Start the filter in its steady state at rest (reading +g), as a sensor long switched on.
     zi = np.repeat(signal.sosfilt_zi(sos)[:, :, None], 8, axis=2) * GRAVITY_MPS2
@@ -132,12 +170,8 @@ def _run_truth(scenario: Scenario, vehicle: Vehicle, rails: RailProfiles, motion
         stop = min(start + chunk, motion.n_out)
         i0, i1 = 2 * decimation * start, 2 * decimation * stop
         x_w = scenario.start_chainage_m + motion.d_half_m[i0:i1 + 1, None] + offsets_m[None, :]
-        r_half, rd_half = np.empty_like(x_w), np.empty_like(x_w)
-        for w in range(8):
-            r_half[:, w] = np.interp(x_w[:, w], rails.x_m, rails.contact_m[rail_row[w]])
-            rd_half[:, w] = np.interp(x_w[:, w], rails.x_m,
-                                      slope[rail_row[w]]) * motion.v_half_mps[i0:i1 + 1]
-        acc, lam, _ = integrator.run(r_half, rd_half)
+        acc, lam, _ = integrator.run(*inputs.roughness(x_w, motion.v_half_mps[i0:i1 + 1]),
+                                     *(inputs.stiffness_delta(x_w) or ()))
         off = lam <= 0.0
         lost += off.sum(axis=0)
         for w in np.flatnonzero(off.any(axis=0)):
@@ -158,8 +192,10 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
     motion = _motion(scenario)
     offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)        # wheel order
     rails = _rails(scenario, vehicle, offsets, motion)
-    accel, force_min, lost, lost_at_m = _run_truth(scenario, vehicle, rails, motion, offsets,
-                                                   progress)
+    line = None if scenario.track is None else TrackLine(
+        scenario.track, scenario.track_variation, rails.x_m[0], rails.x_m[-1])
+    accel, force_min, lost, lost_at_m = _run_truth(scenario, vehicle, _WheelInputs(rails, line),
+                                                   motion, offsets, progress)
     n_out = motion.n_out
     rng = np.random.default_rng(scenario.noise_seed)
     sensors = scenario.sensors
@@ -181,7 +217,7 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
         odom_speed_mps=v_odom * (1 + odo.scale_error), true_distance_m=d_odom,
         contact_force_min_n=force_min, contact_loss_fraction=float(lost.sum() / (8 * steps)),
         contact_loss_per_wheel=lost / steps, sensor_names=[s.name for s in vehicle.sensors],
-        contact_loss_intervals=_intervals(lost_at_m, gap_m=0.01))
+        contact_loss_intervals=_intervals(lost_at_m, gap_m=0.01), track_line=line)
 
 
 def _intervals(positions_m: List[List[np.ndarray]],

@@ -1,0 +1,46 @@
+# The seed study's layout (4 sensors, left side) on the varying track of varying_track.yaml,
+# speeding up from 19.8 to 24.2 m/s: the sleeper-passing frequency v/0.6 m sweeps 33-40 Hz,
+# through the wheelset-on-track resonance.
+name: varying_track_4sensors
+description: Manchester coach, 4 left-side sensors, 19.8-24.2 m/s ramp, 1 km ballasted track, sleeper passing 0.6 m, random ballast, stiff zone 400-460 m, ISO 3095 +0 dB, 4 welds + 4 squats
+vehicle: manchester_coach_4sensors.yaml      # a file in config/vehicles/ or a path
+length_m: 1000.0                    # distance travelled by the odometry reference point
+start_chainage_m: 0.0
+speed: {kind: ramp, speed_mps: 19.8, end_speed_mps: 24.2}
+level_offset_db: 0.0                # ballasted track keeps the wheels on the rail
+roughness_seed: 1
+run_in_m: 20.0                      # smooth rail, then a 20 m raised-cosine rise
+defects:                            # depth_m positive; a weld may be a peak (peak: true)
+  - {chainage_m: 150.0, rail: left, kind: weld, depth_m: 0.3e-3, length_m: 0.6}
+  - {chainage_m: 260.0, rail: right, kind: squat, depth_m: 1.0e-3, length_m: 0.05}
+  - {chainage_m: 380.0, rail: right, kind: weld, depth_m: 0.2e-3, length_m: 0.8, peak: true}
+  - {chainage_m: 470.0, rail: left, kind: squat, depth_m: 0.8e-3, length_m: 0.06}
+  - {chainage_m: 590.0, rail: left, kind: weld, depth_m: 0.4e-3, length_m: 0.4}
+  - {chainage_m: 700.0, rail: right, kind: squat, depth_m: 1.2e-3, length_m: 0.04}
+  - {chainage_m: 820.0, rail: right, kind: weld, depth_m: 0.25e-3, length_m: 0.9}
+  - {chainage_m: 910.0, rail: left, kind: squat, depth_m: 0.6e-3, length_m: 0.07}
+sensors:
+  rate_hz: 1000.0
+  aa_cutoff_hz: 400.0               # causal Butterworth anti-alias filter
+  aa_order: 4
+  noise_std_mps2: 0.05
+  bias_std_mps2: 0.2
+odometry: {rate_hz: 100.0, scale_error: 0.0}
+track:                              # config/tracks/ballasted.yaml (the nominal springs)
+  rail_mass_kg: 60.0
+  pad_stiffness_n_per_m: 6.5e7
+  pad_damping_ns_per_m: 7.5e4
+  sleeper_mass_kg: 125.0
+  ballast_stiffness_n_per_m: 1.8e8
+  ballast_damping_ns_per_m: 6.0e4
+track_variation:                    # the simulator's own; the filter's track file has none
+  sleeper_spacing_m: 0.6
+  sleeper_phase_m: 0.0              # chainage of a sleeper
+  pad_modulation: 0.15              # pad stiffness x (1 + 0.15 cos): stiffest over a sleeper
+  ballast_variation: 0.25           # random ballast stiffness, relative standard deviation
+  ballast_correlation_m: 10.0       # autocorrelation exp(-(lag / 10 m)^2)
+  variation_seed: 1
+  zones:                            # a 60 m bridge / slab: full factors over from_m..to_m
+    - {from_m: 400.0, to_m: 460.0, pad_factor: 3.0, ballast_factor: 4.0, transition_m: 5.0}
+internal_rate_hz: 20000.0           # RK4 step 50 us
+wheel_envelope: true                # wheels ride on the rail seen through their radius
