@@ -83,10 +83,39 @@ def _cmd_process(args) -> int:
     from ..model.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     params, detector = _load_run_params(args.params, args.track)
+    if args.calibrate:
+        from ..estimation.params import params_from_dict
+        params = params_from_dict({'calibration': 'auto'}, '--calibrate', base=params)
     summary = process_bag(args.bag, vehicle, args.out, params,
                           progress=Progress('process', enabled=not args.quiet),
                           detector_params=detector)
     print(format_process_summary(summary, args.out))
+    return 0
+
+
+def _cmd_calibrate(args) -> int:
+    import time
+    from pathlib import Path
+    from .calibrate import format_calibration, write_calibration
+    from .calibration_figure import calibration_figure
+    from .process import open_recording
+    from .progress import Progress
+    from ..model.track_file import load_track
+    from ..model.vehicle import load_vehicle
+    from ..pipeline.calibration_pass import calibrate_recording
+    if not args.length_m > 0:
+        raise UserError(f'--length-m: must be > 0, got {args.length_m:g}')
+    vehicle = load_vehicle(args.vehicle)
+    track = load_track(args.track)
+    params = _load_params(args.params)
+    start = time.perf_counter()
+    result = calibrate_recording(open_recording(Path(args.bag), vehicle), vehicle, track,
+                                 params, length_m=args.length_m, track_choice=args.track_type,
+                                 progress=Progress('calibrate', enabled=not args.quiet))
+    path = write_calibration(result, args.out, args.bag)
+    figure = calibration_figure(result, path.with_suffix('.png'))
+    print('\n'.join(format_calibration(result)))
+    print(f'wrote {path} and {figure} in {time.perf_counter() - start:.1f} s')
     return 0
 
 
@@ -195,7 +224,7 @@ def _cmd_demo(args) -> int:
     out = Path(args.out) / 'processed'
     print(f'\ntrain-rough demo: processing {bag} into {out}')
     _cmd_process(argparse.Namespace(bag=str(bag), vehicle=str(vehicle_path), out=str(out),
-                                    params=None, track=None, quiet=False))
+                                    params=None, track=None, quiet=False, calibrate=False))
     print(f'\ntrain-rough demo: look at {out / "roughness.png"}')
     return 0
 
@@ -229,8 +258,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
     p.add_argument('--track', help=TRACK_HELP)
+    p.add_argument('--calibrate', action='store_true',
+                   help='calibrate the vehicle and track on the recording first (its first '
+                        'km) and process with the calibrated model (OUT/calibration.yaml)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_process)
+
+    p = sub.add_parser('calibrate', help='identify the vehicle and track values from a bag')
+    p.add_argument('bag', help=BAG_HELP)
+    p.add_argument('--vehicle', required=True, help='vehicle YAML file (the values given)')
+    p.add_argument('--track', default='rigid',
+                   help='the track given (rigid, ballasted or a file; the fit also tries the '
+                        'other type and keeps the better)')
+    p.add_argument('--out', required=True, help='calibration file to write (.yaml); its '
+                   'figure goes beside it (.png)')
+    p.add_argument('--length-m', type=float, default=1000.0,
+                   help='metres of data from the start to calibrate on (default 1000)')
+    p.add_argument('--track-type', choices=('auto', 'rigid', 'ballasted'), default='auto',
+                   help='auto (default): the data choose; or fix the type')
+    p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser('tune', help='propose the input noise Q_p from the L-curve')
     p.add_argument('bag', help=BAG_HELP)

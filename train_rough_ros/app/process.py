@@ -14,6 +14,7 @@
 Everything is written to ``OUT_DIR.partial`` and moved in place at the end, so a failed run
 leaves no output that looks complete. Memory stays bounded whatever the recording's length.
 """
+from dataclasses import replace
 from pathlib import Path
 import shutil
 import sys
@@ -91,12 +92,16 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
+        vehicle, params, calibration = _calibrated(bag_dir, vehicle, params, tmp, stages)
         run = first_pass(stream, vehicle, params, tmp / '.history', progress)
         stages.done('filter')
         outputs = _refine(run, tmp, params, detector_params or DetectorParams(), section_m)
         stages.done('refine')
+        if calibration:      # the summary names the file in the output folder
+            params = replace(params, track=calibration['track_file'])
         summary = run_summary(bag_dir, vehicle, params, run, stream, outputs, stages,
                               startup_s)
+        summary['calibration'] = calibration or {'mode': 'off'}
         outputs.write_tables(tmp, summary)
         stages.done('write')
         _finish(bag_dir, tmp, summary, outputs, figure, stages)
@@ -111,6 +116,38 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     if skipped:
         print(f'process: skipped {skipped} NaN/inf sensor values', file=sys.stderr)
     return summary
+
+
+def _calibrated(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, tmp: Path,
+                stages: Stages):
+    """Apply ``params.calibration``: a file's values, or a calibration on this recording.
+
+    Returns the vehicle and parameters to process with and the summary's record (None: off).
+    """
+    from ..model.adjustable import calibrated_values
+    from ..io.yamlio import load_yaml
+    if params.calibration == 'off':
+        return vehicle, params, None
+    if params.calibration != 'auto':
+        record = load_yaml(params.calibration)['calibration']
+        vehicle = calibrated_values(vehicle, {name: row['calibrated'] for name, row in
+                                              record.get('values', {}).items()
+                                              if record.get('applied', True)})
+        return vehicle, replace(params, track=params.calibration), {
+            'mode': 'file', 'file': params.calibration, 'track_file': params.calibration,
+            **record}
+    from .calibrate import calibration_record, format_calibration, write_calibration
+    from ..model.track_file import load_track
+    from ..pipeline.calibration_pass import calibrate_recording
+    result = calibrate_recording(open_recording(bag_dir, vehicle), vehicle,
+                                 load_track(params.track), params)
+    write_calibration(result, tmp / 'calibration.yaml', str(bag_dir))
+    for line in format_calibration(result):
+        print(f'process: {line}', file=sys.stderr)
+    record = {'mode': 'auto', 'track_file': 'calibration.yaml',
+              'time_s': round(stages.done('calibrate'), 3),
+              **calibration_record(result, str(bag_dir))}
+    return result.vehicle, replace(params, track=str(tmp / 'calibration.yaml')), record
 
 
 def _refine(run, tmp: Path, params: EstimatorParams, detector_params: DetectorParams,

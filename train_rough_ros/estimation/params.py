@@ -43,6 +43,7 @@ class EstimatorParams:
     calibration_window_m: float = 50.0     # cross-correlation window
     stamp_tolerance_s: float = 0.0002      # samples of the sensors closer than this: one instant
     gap_reset_s: float = 0.1               # a gap in all sensors longer than this resets
+    calibration: str = 'off'               # off, auto (self-calibrate), or a calibration file
 
     def to_dict(self) -> dict:
         """Plain-data form (for summary.json)."""
@@ -64,6 +65,8 @@ def _checked(name: str, value, source: str):
             raise UserError(f'{source}: track: must be a name or a path, got {value!r}')
         load_track(value)                      # a wrong one fails here, in one line
         return value
+    if name == 'calibration':
+        return _calibration(value, source)
     if name in _CHOICES:
         return check_choice(value, key=name, source=source, choices=_CHOICES[name])
     if isinstance(default, bool):
@@ -74,6 +77,19 @@ def _checked(name: str, value, source: str):
         return check_number(value, key=name, source=source)
     return check_number(value, key=name, source=source, low=0.0,
                         low_open=name not in _MAY_BE_ZERO)
+
+
+def _calibration(value, source: str) -> str:
+    """``off``, ``auto`` or the path of a file ``train-rough calibrate`` wrote."""
+    if value in ('off', 'auto'):
+        return value
+    if not isinstance(value, str) or not value:
+        raise UserError(f"{source}: calibration: must be off, auto or a calibration file, "
+                        f"got {value!r}")
+    if 'calibration' not in load_yaml(value):     # a missing file fails here, in one line
+        raise UserError(f'{source}: calibration: {value} is not a calibration file (write one '
+                        'with train-rough calibrate)')
+    return value
 
 
 def params_from_dict(data: dict, source: str = '<memory>',

@@ -2,7 +2,9 @@
 
 ``rigid`` (no file) leaves the track out of the model; any other name is a file in
 ``config/tracks/`` (``ballasted``), or a path to one. A file holds a ``track:`` mapping of the
-fields of :class:`train_rough_ros.model.linear.Track`, units in the names.
+fields of :class:`train_rough_ros.model.linear.Track`, units in the names. A calibration file
+(``train-rough calibrate``) is a track file too: its ``track:`` is the track found
+(``rigid``, or the mapping).
 """
 from dataclasses import fields
 from pathlib import Path
@@ -39,6 +41,8 @@ def load_track(spec: str) -> Optional[Track]:
         raise UserError(f"track {spec!r}: no such track file (names: "
                         f"{', '.join(track_names())}; or a path to a .yaml file)")
     data = load_yaml(path)
+    if 'calibration' in data and data.get('track') == RIGID:
+        return None                     # a calibration file that found the track rigid
     return track_from_dict(data.get('track', data) if isinstance(data, dict) else data, str(path))
 
 

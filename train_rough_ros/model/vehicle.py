@@ -213,5 +213,31 @@ def sensors_from_list(entries, source: str, key: str = 'sensors') -> Tuple[Senso
 
 
 def load_vehicle(path) -> Vehicle:
-    """Load and validate a vehicle file (``UserError`` with one line on any problem)."""
-    return vehicle_from_dict(load_yaml(path), source=str(path))
+    """Load and validate a vehicle file (``UserError`` with one line on any problem).
+
+    A calibration file (``train-rough calibrate``) is a vehicle file too: its ``vehicle:``
+    section, in this schema, holds the calibrated vehicle.
+    """
+    data = load_yaml(path)
+    if 'calibration' in data and isinstance(data.get('vehicle'), dict):
+        data = data['vehicle']
+    return vehicle_from_dict(data, source=str(path))
+
+
+def vehicle_to_dict(vehicle: Vehicle) -> dict:
+    """Return the vehicle-file mapping of ``vehicle`` (what :func:`vehicle_from_dict` reads)."""
+    def numbers(part, keys):
+        return {key: float(getattr(part, key)) for key in keys}
+    parts = {'car_body': vehicle.car_body, 'bogie': vehicle.bogie, 'wheelset': vehicle.wheelset,
+             'axle_box': vehicle.axle_box, 'secondary_suspension': vehicle.secondary,
+             'primary_suspension': vehicle.primary, 'bearing': vehicle.bearing}
+    data = {'name': vehicle.name}
+    data.update({key: numbers(parts[key], keys) for key, keys in _SCHEMA.items()})
+    contact = numbers(vehicle.contact, _CONTACT_REQUIRED + _CONTACT_OPTIONAL[1:])
+    if vehicle.contact.static_wheel_load_n is not None:
+        contact['static_wheel_load_n'] = float(vehicle.contact.static_wheel_load_n)
+    data['contact'] = contact
+    data['geometry'] = {key: [float(x) for x in getattr(vehicle, key)] for key in _GEOMETRY_KEYS}
+    data['sensors'] = [{'name': s.name, 'wheelset': s.wheelset, 'side': s.side}
+                       for s in vehicle.sensors]
+    return data

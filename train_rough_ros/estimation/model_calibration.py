@@ -1,0 +1,300 @@
+"""Self-calibration: the vehicle and track values that make the rail's spectrum a rail's.
+
+A rail's roughness spectrum is smooth in wavelength (a power law, no resonance); a wrong model
+puts a bump and a dip into the estimate around the resonances it misplaces. So, for a model
+``theta``, each wheelset's measured cross-spectra ``S_yy(f)`` (:mod:`.spectral`) are inverted
+through the model's frequency response ``H_theta(f)`` (:mod:`..model.response`):
+
+- two sensors on a wheelset: ``S_rr = H^-1 S_yy H^-H``, the diagonal is each rail's PSD;
+- one sensor (the seed study's layout): ``S_rr = S_yy / (|H_L|^2 + |H_R|^2)`` for its rail,
+  the other rail's roughness taken as alike in spectrum (it cannot be told apart);
+
+averaged in 1/12-octave bands, converted to wavenumber ``k = f / v`` (``Phi(k) = v S_rr``),
+and the criterion is the scatter (dB) of ``10 log10 Phi`` about a cubic in ``log10 k``
+common to every wheelset and speed on a rail. It is minimised over the log-factors ``x`` of
+the adjustable values (:mod:`..model.adjustable`) with a Gaussian prior about the given file
+(maximum a posteriori):
+
+    J(x) = (n_eff / n) sum_i (e_i(x) / sigma_dB)^2 + sum_p (x_p / sigma_p)^2
+
+``n_eff``, the number of distinct (rail, band, speed) levels, stands for the independent
+information (the wheelsets of a rail see one rail). The covariance of ``x`` is the inverse of
+the Gauss-Newton Hessian, scaled up by the data's scatter when it exceeds ``sigma_dB``.
+
+The track type is chosen by the data: the fit runs on rigid track and on the lumped ballasted
+track (rail and sleeper under each wheel), and the ballasted one is taken only where it
+lowers the scatter clearly (``TRACK_GAIN``): a rigid track stays rigid.
+
+Not separable from the spectra alone (reported with the correlations): the wheelset mass
+against the Hertz constant (their ratio sets the wheelset-on-contact resonance) and, where
+its mode lies above the band, the bearing stiffness against the rail's spectral slope.
+A real rail with a corrugation at one wavelength, run at one speed, looks like a model error
+to this criterion; runs at several speeds separate them (the resonance stays in frequency,
+the corrugation moves).
+"""
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..errors import UserError
+from ..model import linear as mdl
+from ..model.adjustable import Adjustable, adjusted, TRACK_VALUES, value_of, VEHICLE_VALUES
+from ..model.response import acceleration_frf
+from ..model.vehicle import Vehicle
+from .spectral import CrossSpectra
+
+DATA_SD_DB = 0.5           # scatter of a real rail's 1/12-octave levels about a smooth curve
+POLY_DEGREE = 3
+BANDS_PER_OCTAVE = 12
+F_LOW_HZ = 10.0            # below: the primary suspension and the bias filter
+TOP_FRACTION_OF_FS = 0.3   # above: the sensors' anti-alias filter
+TRACK_GAIN = 0.8           # ballasted only if it brings the scatter below this x rigid's
+MIN_SEGMENTS = 20          # fewer kept segments (~200 m at 20 m/s): too short to calibrate
+NOT_IDENTIFIED = 0.7       # posterior sd above this x the prior's: the data do not fix it
+MAX_EVALUATIONS = 60       # per start (each evaluation is one Jacobian too)
+INSEPARABLE = 0.8          # |correlation| above: the data fix only a combination
+
+
+def fit_band_hz(fs_hz: float) -> Tuple[float, float]:
+    """Return the band (Hz) the fit uses: ``F_LOW_HZ`` to ``TOP_FRACTION_OF_FS * fs``."""
+    return F_LOW_HZ, TOP_FRACTION_OF_FS * fs_hz
+
+
+class SpectralCriterion:
+    """The smoothness criterion of one recording's cross-spectra (module docstring)."""
+
+    def __init__(self, spectra: Sequence[CrossSpectra], f_hz: np.ndarray,
+                 wheelsets: Sequence[int], sides: Sequence[str]):
+        self.spectra, self.f_hz = list(spectra), np.asarray(f_hz, dtype=float)
+        self.wheelsets, self.sides = list(wheelsets), list(sides)
+        edges = F_LOW_HZ * 2.0 ** (np.arange(0, 200) / BANDS_PER_OCTAVE)
+        edges = edges[edges <= self.f_hz[-1] * 1.0001]
+        band = np.digitize(self.f_hz, edges) - 1
+        bins = [np.flatnonzero(band == b) for b in range(len(edges) - 1)]
+        bins = [b for b in bins if len(b)]
+        self.centre_hz = np.array([np.exp(np.mean(np.log(self.f_hz[b]))) for b in bins])
+        # The bands are contiguous runs of bins: a band's mean is one reduceat.
+        self._span = slice(bins[0][0], bins[-1][-1] + 1) if bins else slice(0, 0)
+        self._starts = np.array([b[0] - bins[0][0] for b in bins], dtype=int)
+        self._counts = np.array([len(b) for b in bins])
+        self.n_eff = len(bins) * len({s.speed_mps for s in self.spectra}) * len(set(sides))
+
+    def rail_levels_db(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> Dict[str, List]:
+        """Per rail: ``(log10 k, level dB re 1 m^2/(1/m))`` rows, one per wheelset and speed."""
+        H = acceleration_frf(mdl.reduced_model(mdl.full_model(vehicle, track)),
+                             self.f_hz[self._span])
+        rows: Dict[str, List] = {}
+        for cs in self.spectra:
+            j = self.wheelsets[cs.sensors[0]]
+            wheels = [2 * (j - 1), 2 * (j - 1) + 1]
+            Hg = H[:, list(cs.sensors)][:, :, wheels]
+            psds = _rail_psd(Hg, cs.S[self._span], [self.sides[i] for i in cs.sensors])
+            keep = np.ones(len(H)) if cs.lines is None else (~cs.lines[self._span]).astype(float)
+            counts = np.add.reduceat(keep, self._starts)
+            for rail, psd in psds.items():
+                with np.errstate(invalid='ignore', divide='ignore'):
+                    level = np.add.reduceat(psd * keep, self._starts) / counts * cs.speed_mps
+                known = counts > 0            # a band that is all line: left out
+                rows.setdefault(rail, []).append(
+                    (np.log10(self.centre_hz[known] / cs.speed_mps),
+                     10.0 * np.log10(np.maximum(level[known], 1e-300))))
+        return rows
+
+    def residuals_db(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> np.ndarray:
+        """Each level's distance (dB) from its rail's cubic in ``log10 k``."""
+        out = []
+        for rows in self.rail_levels_db(vehicle, track).values():
+            x = np.concatenate([r[0] for r in rows])
+            y = np.concatenate([r[1] for r in rows])
+            design = np.vander(x, POLY_DEGREE + 1)
+            coef = np.linalg.lstsq(design, y, rcond=None)[0]
+            out.append(y - design @ coef)
+        return np.concatenate(out)
+
+    def scatter_db(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> float:
+        """RMS of :meth:`residuals_db` (dB): the criterion's value."""
+        return float(np.sqrt(np.mean(self.residuals_db(vehicle, track) ** 2)))
+
+
+def _rail_psd(H: np.ndarray, S: np.ndarray, sides: Sequence[str]) -> Dict[str, np.ndarray]:
+    """Roughness PSD per rail from one wheelset's ``H`` (nf, n_g, 2) and ``S`` (nf, n_g, n_g)."""
+    if len(sides) == 2:
+        Hi = np.linalg.inv(H)
+        P = np.einsum('fij,fjk,flk->fil', Hi, S, Hi.conj()).real
+        return {'left': P[:, 0, 0], 'right': P[:, 1, 1]}     # rows of H^-1: the wheels
+    return {sides[0]: S[:, 0, 0].real / np.sum(np.abs(H[:, 0, :]) ** 2, axis=1)}
+
+
+@dataclass
+class Fit:
+    """One maximum-a-posteriori fit: the values, factors, spreads, criterion."""
+
+    track_type: str
+    vehicle: Vehicle
+    track: Optional[mdl.Track]
+    items: Tuple[Adjustable, ...]
+    log_factor: np.ndarray
+    log_sd: np.ndarray
+    correlation: np.ndarray
+    scatter_db: float
+
+
+@dataclass
+class CalibrationResult:
+    """What the self-calibration found, and what it could not tell."""
+
+    given_vehicle: Vehicle
+    given_track: Optional[mdl.Track]
+    chosen: Fit
+    other: Optional[Fit]
+    scatter_given_db: float
+    segments_used: int
+    segments_trimmed: int
+    speeds_mps: Tuple[float, float]
+    applied: bool = True
+    warnings: List[str] = field(default_factory=list)
+    distance_m: float = 0.0        # data the spectra came from
+    fs_hz: float = 0.0
+    criterion: Optional[SpectralCriterion] = None   # for the figure
+
+    @property
+    def vehicle(self) -> Vehicle:
+        """The vehicle to process with (the given one when not applied)."""
+        return self.chosen.vehicle if self.applied else self.given_vehicle
+
+    @property
+    def track(self) -> Optional[mdl.Track]:
+        """The track to process with (None: rigid)."""
+        return self.chosen.track if self.applied else self.given_track
+
+    def table(self) -> List[Dict]:
+        """One row per adjusted value: given, found, factor, sd, whether the data fix it."""
+        fit = self.chosen
+        base_track = self.given_track if self.given_track is not None else mdl.Track()
+        rows = []
+        for i, item in enumerate(fit.items):
+            given = value_of(self.given_vehicle, base_track, item)
+            found = value_of(fit.vehicle, fit.track, item)
+            rows.append({'name': item.name, 'label': item.label, 'given': given,
+                         'calibrated': found, 'factor': found / given,
+                         'relative_sd': float(np.expm1(fit.log_sd[i])),
+                         'identified': bool(fit.log_sd[i] < NOT_IDENTIFIED * item.prior_log_sd)})
+        return rows
+
+    def inseparable(self) -> List[Tuple[str, str, float]]:
+        """Pairs of values the data fix only in combination: ``(a, b, correlation)``."""
+        fit, out = self.chosen, []
+        for a in range(len(fit.items)):
+            for b in range(a + 1, len(fit.items)):
+                if abs(fit.correlation[a, b]) > INSEPARABLE:
+                    out.append((fit.items[a].name, fit.items[b].name,
+                                float(fit.correlation[a, b])))
+        return out
+
+
+def fit_model(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[mdl.Track],
+              items: Sequence[Adjustable]) -> Fit:
+    """Minimise ``J`` (module docstring) over the log-factors of ``items``, from the given."""
+    from scipy.optimize import least_squares
+    items = tuple(items)
+    prior_sd = np.array([it.prior_log_sd for it in items])
+    low = np.log([it.bounds[0] for it in items])
+    high = np.log([it.bounds[1] for it in items])
+
+    def model_at(x):
+        return adjusted(vehicle, track, {it.name: float(np.exp(v)) for it, v in zip(items, x)})
+
+    def residual(x):
+        e = criterion.residuals_db(*model_at(x))
+        weight = np.sqrt(criterion.n_eff / len(e)) / DATA_SD_DB
+        return np.concatenate([weight * e, x / prior_sd])
+
+    best = None
+    for start in _starts(items):
+        # Tolerances of a 1e-4 relative change of J: far below the data's scatter.
+        sol = least_squares(residual, np.clip(start, low + 1e-9, high - 1e-9),
+                            bounds=(low, high), x_scale=0.1, diff_step=1e-3, ftol=1e-4,
+                            xtol=1e-4, max_nfev=MAX_EVALUATIONS)
+        if best is None or sol.cost < best.cost:
+            best = sol
+    scatter = criterion.scatter_db(*model_at(best.x))
+    jac = best.jac
+    cov = np.linalg.pinv(jac.T @ jac) * max(1.0, (scatter / DATA_SD_DB) ** 2)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    corr = cov / np.outer(np.maximum(sd, 1e-300), np.maximum(sd, 1e-300))
+    found_vehicle, found_track = model_at(best.x)
+    return Fit('rigid' if track is None else 'ballasted', found_vehicle, found_track, items,
+               best.x, sd, corr, scatter)
+
+
+def _starts(items: Sequence[Adjustable]) -> List[np.ndarray]:
+    """Start points: the given values; with a track also softer and stiffer support."""
+    zero = np.zeros(len(items))
+    starts = [zero]
+    support = [i for i, it in enumerate(items) if it.name.endswith('stiffness_n_per_m')
+               and it.section == 'track']
+    for shift in (np.log(0.5), np.log(2.0)) if support else ():
+        start = zero.copy()
+        start[support] = shift
+        starts.append(start)
+    return starts
+
+
+def calibrate(spectra: Sequence[CrossSpectra], f_hz: np.ndarray, vehicle: Vehicle,
+              track: Optional[mdl.Track], *, track_choice: str = 'auto') -> CalibrationResult:
+    """Fit the vehicle (and track) to the recording's cross-spectra; choose the track type.
+
+    ``track_choice``: ``auto`` (fit rigid and ballasted, keep the clearly better),
+    ``rigid`` or ``ballasted`` (that type only). The given ``track`` (None: rigid) is the
+    prior and the start; a rigid start gets the default ballasted track for the other fit.
+    """
+    wheelsets = [s.wheelset for s in vehicle.sensors]
+    sides = [s.side for s in vehicle.sensors]
+    if not spectra:
+        raise UserError('calibration: no usable data (no segment at speed without gaps)')
+    criterion = SpectralCriterion(spectra, f_hz, wheelsets, sides)
+    scatter_given = criterion.scatter_db(vehicle, track)
+    fits = {}
+    if track_choice in ('auto', 'rigid'):
+        fits['rigid'] = fit_model(criterion, vehicle, None, VEHICLE_VALUES)
+    if track_choice in ('auto', 'ballasted'):
+        fits['ballasted'] = fit_model(criterion, vehicle, track or mdl.Track(),
+                                      VEHICLE_VALUES + TRACK_VALUES)
+    chosen = _choose(fits)
+    other = next((f for k, f in fits.items() if f is not chosen), None)
+    speeds = [cs.speed_mps for cs in spectra]
+    result = CalibrationResult(
+        given_vehicle=vehicle, given_track=track, chosen=chosen, other=other,
+        scatter_given_db=scatter_given,
+        segments_used=sum(cs.used for cs in spectra) // max(1, _groups(spectra)),
+        segments_trimmed=sum(cs.trimmed for cs in spectra) // max(1, _groups(spectra)),
+        speeds_mps=(min(speeds), max(speeds)), criterion=criterion)
+    _guard(result)
+    return result
+
+
+def _groups(spectra: Sequence[CrossSpectra]) -> int:
+    return len({cs.sensors for cs in spectra})
+
+
+def _choose(fits: Dict[str, Fit]) -> Fit:
+    """Take the ballasted fit only where it lowers the scatter clearly (``TRACK_GAIN``)."""
+    if 'rigid' in fits and 'ballasted' in fits:
+        rigid, ballasted = fits['rigid'], fits['ballasted']
+        return ballasted if ballasted.scatter_db < TRACK_GAIN * rigid.scatter_db else rigid
+    return next(iter(fits.values()))
+
+
+def _guard(result: CalibrationResult) -> None:
+    """Keep the given model where the data cannot support a change; say why."""
+    if result.segments_used < MIN_SEGMENTS:
+        result.applied = False
+        result.warnings.append(
+            f'calibration: only {result.segments_used} usable segments of data (need '
+            f'{MIN_SEGMENTS}, ~200 m at speed): the given model is kept')
+    elif result.chosen.scatter_db >= result.scatter_given_db and (
+            (result.chosen.track is None) == (result.given_track is None)):
+        result.applied = False
+        result.warnings.append(
+            'calibration: no model fits the spectra better than the given one: it is kept')
