@@ -132,17 +132,38 @@ class SectionLevels:
         return out
 
 
-def write_sections_csv(path, sections: Sequence[SectionLevels]) -> None:
-    """``section_start_m,rail,L_<band>_db...,max_excess_db`` (dB re 1 um), rail by rail."""
+def write_sections_csv(path, sections: Sequence[SectionLevels], support=None) -> None:
+    """``section_start_m,rail,L_<band>_db...,max_excess_db`` (dB re 1 um), rail by rail.
+
+    With ``support`` (the track-change monitor's profile: ``cell_m``, ``best_factor``,
+    ``zones()``) two columns follow: ``track_flag`` (1: a flagged zone overlaps the section:
+    its track differs from the calibrated model) and ``support_factor`` (the median best
+    support factor of its cells, 1: the calibrated track).
+    """
     sections = sorted(sections, key=lambda s: s.rail)
     bands = sections[0].bands_m if sections else np.zeros(0)
     names = [f"L_{format_wavelength(b).replace(' ', '')}_db" for b in bands]
+    extra = ['track_flag', 'support_factor'] if support is not None else []
     with open(path, 'w', encoding='utf-8') as stream:
-        stream.write(','.join(['section_start_m', 'rail'] + names + ['max_excess_db']) + '\n')
+        stream.write(','.join(['section_start_m', 'rail'] + names + ['max_excess_db'] + extra)
+                     + '\n')
         for accumulator in sections:
             starts, levels = accumulator.table()
             excesses = worst_band_excess_db(levels, bands) if len(starts) else []
             for x0, row, excess in zip(starts, levels, excesses):
                 cells = ['' if not np.isfinite(v) else f'{v:.2f}' for v in row]
-                tail = '' if not np.isfinite(excess) else f'{excess:.2f}'
-                stream.write(','.join([f'{x0:.1f}', accumulator.rail] + cells + [tail]) + '\n')
+                tail = ['' if not np.isfinite(excess) else f'{excess:.2f}']
+                if support is not None:
+                    tail += _support_cells(support, x0, accumulator.section_m)
+                stream.write(','.join([f'{x0:.1f}', accumulator.rail] + cells + tail) + '\n')
+
+
+def _support_cells(support, start_m: float, section_m: float) -> List[str]:
+    """``track_flag`` and ``support_factor`` of the section at ``start_m``."""
+    inside = (support.cell_m >= start_m) & (support.cell_m < start_m + section_m)
+    if not inside.any():
+        return ['', '']
+    flagged = any(z['from_m'] < start_m + section_m and z['to_m'] > start_m
+                  for z in support.zones())
+    return [str(int(flagged)),
+            f'{float(np.median(support.best_factor[inside])):.2f}']

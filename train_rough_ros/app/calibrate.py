@@ -41,10 +41,15 @@ def calibration_record(result: CalibrationResult, bag: str = '') -> Dict:
         'values': {row['name']: {
             'given': float(f"{row['given']:.6g}"), 'calibrated': float(f"{row['calibrated']:.6g}"),
             'factor': round(row['factor'], 4), 'relative_sd': round(row['relative_sd'], 4),
-            'identified': row['identified']} for row in result.table()},
+            'fitted': row['fitted'], 'identified': row['identified']}
+            for row in result.table()},
         'inseparable': [{'values': [a, b], 'correlation': round(r, 3)}
                         for a, b, r in result.inseparable()],
         'warnings': list(result.warnings),
+        # The rails' smooth spectrum under the model used: the track-change monitor's
+        # reference (np.polyval(coefficients, log10 k) in dB re 1 m^2/(1/m)).
+        'spectrum_cubic_db': result.criterion.reference_cubics(result.vehicle, result.track)
+        if result.criterion is not None else {},
     }
 
 
@@ -75,7 +80,8 @@ def format_calibration(result: CalibrationResult) -> List[str]:
              + (f'; {result.other.track_type} {result.other.scatter_db:.2f} dB'
                 if result.other else '') + f'; the given model {result.scatter_given_db:.2f} dB)']
     for row in result.table():
-        note = '' if row['identified'] else '  (not fixed by the data: stays near the given)'
+        note = ('  (kept: the data do not call for a change)' if not row['fitted'] else
+                '' if row['identified'] else '  (not fixed by the data: stays near the given)')
         lines.append(f"  {row['label']:18s} {row['given']:11.4g} -> {row['calibrated']:11.4g}"
                      f"  x{row['factor']:.3f} +- {100 * row['relative_sd']:.1f} %{note}")
     for a, b, r in result.inseparable():

@@ -15,6 +15,7 @@ from matplotlib.figure import Figure
 
 from ..estimation.model_calibration import CalibrationResult
 from ..model.adjustable import adjusted
+from matplotlib.ticker import ScalarFormatter
 
 GRID_POINTS = 15
 HERTZ = 'contact.hertz_constant_n_per_m1p5'
@@ -24,25 +25,26 @@ MASS = 'wheelset.mass_kg'
 def _criterion_map(result: CalibrationResult, ax) -> None:
     """Scatter over (Hertz factor, mass factor) about the calibrated model."""
     crit, fit = result.criterion, result.chosen
-    given = {it.name: float(np.exp(x)) for it, x in zip(fit.items, fit.log_factor)}
-    kh = given[HERTZ] * np.geomspace(0.6, 1.6, GRID_POINTS)
-    mass = given[MASS] * np.geomspace(0.8, 1.25, GRID_POINTS)
-    base_v, base_t = result.given_vehicle, fit.track
-    others = {k: v for k, v in given.items() if k not in (HERTZ, MASS)
-              and not k.startswith('track.')}
-    values = np.empty((len(mass), len(kh)))
-    for i, m in enumerate(mass):
-        for j, k in enumerate(kh):
-            vehicle, _ = adjusted(base_v, None, {**others, HERTZ: k, MASS: m})
-            values[i, j] = crit.scatter_db(vehicle, base_t)
+    found = {row['name']: row['factor'] for row in result.table()}
+    grid_kh = np.geomspace(0.6, 1.6, GRID_POINTS)
+    grid_mass = np.geomspace(0.8, 1.25, GRID_POINTS)
+    values = np.empty((len(grid_mass), len(grid_kh)))
+    for i, m in enumerate(grid_mass):
+        for j, k in enumerate(grid_kh):
+            vehicle, _ = adjusted(fit.vehicle, None, {HERTZ: k, MASS: m})
+            values[i, j] = crit.scatter_db(vehicle, fit.track)
+    kh, mass = found[HERTZ] * grid_kh, found[MASS] * grid_mass
     mesh = ax.pcolormesh(kh, mass, values, shading='nearest', cmap='viridis_r',
                          vmax=np.percentile(values, 90))
     ax.figure.colorbar(mesh, ax=ax, label='spectral scatter (dB)')
     ax.plot([1.0], [1.0], 'wx', ms=9, mew=2, label='given')
-    ax.plot([given[HERTZ]], [given[MASS]], 'o', mfc='none', mec='w', ms=9, mew=2,
+    ax.plot([found[HERTZ]], [found[MASS]], 'o', mfc='none', mec='w', ms=9, mew=2,
             label='calibrated')
     ax.set_xscale('log')
     ax.set_yscale('log')
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(ScalarFormatter())
+        axis.set_minor_formatter(ScalarFormatter())
     ax.set_xlabel('Hertz constant / given')
     ax.set_ylabel('wheelset mass / given')
     ax.legend(loc='upper left')
@@ -67,6 +69,7 @@ def _spectra(result: CalibrationResult, ax) -> None:
                     transform=ax.transAxes, fontsize=8, va='top')
             offset -= 20.0
     ax.set_xscale('log')
+    ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.invert_xaxis()
     ax.set_xlabel('wavelength (cm)')
     ax.set_ylabel('roughness PSD (dB re 1 m^2 m)')
@@ -82,6 +85,6 @@ def calibration_figure(result: CalibrationResult, path) -> Path:
     if result.criterion is not None:
         _criterion_map(result, left)
         _spectra(result, right)
-    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.12, top=0.92, wspace=0.25)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12, top=0.92, wspace=0.25)
     fig.savefig(path)
     return Path(path)

@@ -36,6 +36,7 @@ class RunOutputs:
         self.overview = ProfileOverview(params.bin_m)
         self.defects: List = []
         self.bins_written = 0
+        self.support = None           # the track-change monitor's profile, if it ran
         # The two rails' detectors run side by side (most of the refinement's time), and the
         # CSV is formatted and written beside them, in order, by a thread of its own.
         self._pool = ThreadPoolExecutor(max_workers=2)
@@ -102,7 +103,8 @@ class RunOutputs:
     def write_tables(self, out_dir: Path, summary: Dict) -> None:
         """Write ``defects.csv`` and ``sections.csv``."""
         write_defects_csv(out_dir / 'defects.csv', self.defects)
-        write_sections_csv(out_dir / 'sections.csv', list(self.consumers.sections.values()))
+        write_sections_csv(out_dir / 'sections.csv', list(self.consumers.sections.values()),
+                           self.support)
 
     def section_summary(self) -> Dict:
         """Return the ``sections`` entry of ``summary.json``."""

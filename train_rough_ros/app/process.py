@@ -93,15 +93,21 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     tmp.mkdir(parents=True)
     try:
         vehicle, params, calibration = _calibrated(bag_dir, vehicle, params, tmp, stages)
-        run = first_pass(stream, vehicle, params, tmp / '.history', progress)
+        run = first_pass(stream, vehicle, params, tmp / '.history', progress,
+                         _monitor_factory(vehicle, params, calibration))
         stages.done('filter')
+        support, changes = _track_changes(run, vehicle, params)
         outputs = _refine(run, tmp, params, detector_params or DetectorParams(), section_m)
+        outputs.support = support
         stages.done('refine')
         if calibration:      # the summary names the file in the output folder
             params = replace(params, track=calibration['track_file'])
         summary = run_summary(bag_dir, vehicle, params, run, stream, outputs, stages,
                               startup_s)
         summary['calibration'] = calibration or {'mode': 'off'}
+        if changes is not None:
+            summary['track_changes'] = changes
+            summary['warnings'] += [track_change_warning(z) for z in changes]
         outputs.write_tables(tmp, summary)
         stages.done('write')
         _finish(bag_dir, tmp, summary, outputs, figure, stages)
@@ -148,6 +154,41 @@ def _calibrated(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, tmp: P
               'time_s': round(stages.done('calibrate'), 3),
               **calibration_record(result, str(bag_dir))}
     return result.vehicle, replace(params, track=str(tmp / 'calibration.yaml')), record
+
+
+def _monitor_factory(vehicle: Vehicle, params: EstimatorParams, calibration):
+    """With a calibration, a maker of the track-change monitor for the first pass."""
+    from ..estimation.model_calibration import fit_band_hz
+    from ..estimation.track_change import TrackChangeMonitor
+    from ..model.track_file import load_track
+    cubics = (calibration or {}).get('spectrum_cubic_db')
+    if not cubics:
+        return None
+    track = load_track(params.track)
+    return lambda fs_hz: TrackChangeMonitor(vehicle, track, fs_hz, cubics, fit_band_hz(fs_hz))
+
+
+def _track_changes(run, vehicle: Vehicle, params: EstimatorParams):
+    """The monitor's windows on the track (final odometry scale): profile and zones."""
+    from ..estimation.track_change import support_profile
+    if run.observer is None:
+        return None, None
+    odometry = run.estimator.history.odometry()
+    offsets = vehicle.wheelset_offsets_m
+    scale = run.estimator.scale_error
+
+    def wheel_chainage_m(t_s: float, wheelset: int) -> float:
+        d = np.interp(t_s - params.sensor_delay_s, odometry[:, 0], odometry[:, 1])
+        return params.start_chainage_m + d / (1.0 + scale) + offsets[wheelset - 1]
+    profile = support_profile(run.observer.fits, wheel_chainage_m)
+    return profile, profile.zones()
+
+
+def track_change_warning(zone) -> str:
+    """Return the one-line warning of a stretch whose track differs from the calibrated."""
+    return (f"the track at {zone['from_m']:.0f}-{zone['to_m']:.0f} m differs from the "
+            f"calibrated model (support stiffness about x{zone['support_factor']:.2g}): the "
+            'roughness there is less reliable (sections.csv: track_flag)')
 
 
 def _refine(run, tmp: Path, params: EstimatorParams, detector_params: DetectorParams,

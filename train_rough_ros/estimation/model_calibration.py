@@ -52,6 +52,9 @@ TOP_FRACTION_OF_FS = 0.3   # above: the sensors' anti-alias filter
 TRACK_GAIN = 0.8           # ballasted only if it brings the scatter below this x rigid's
 MIN_SEGMENTS = 20          # fewer kept segments (~200 m at 20 m/s): too short to calibrate
 NOT_IDENTIFIED = 0.7       # posterior sd above this x the prior's: the data do not fix it
+CORE = ('contact.hertz_constant_n_per_m1p5', 'track.pad_stiffness_n_per_m',
+        'track.ballast_stiffness_n_per_m')   # always fitted: they place the resonances
+STEP_GAIN = 0.9            # another value is fitted only if it lowers the scatter below this x
 MAX_EVALUATIONS = 60       # per start (each evaluation is one Jacobian too)
 INSEPARABLE = 0.8          # |correlation| above: the data fix only a combination
 
@@ -105,16 +108,28 @@ class SpectralCriterion:
         """Each level's distance (dB) from its rail's cubic in ``log10 k``."""
         out = []
         for rows in self.rail_levels_db(vehicle, track).values():
-            x = np.concatenate([r[0] for r in rows])
-            y = np.concatenate([r[1] for r in rows])
-            design = np.vander(x, POLY_DEGREE + 1)
-            coef = np.linalg.lstsq(design, y, rcond=None)[0]
-            out.append(y - design @ coef)
+            x, y, coef = _cubic(rows)
+            out.append(y - np.vander(x, POLY_DEGREE + 1) @ coef)
         return np.concatenate(out)
+
+    def reference_cubics(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> Dict:
+        """Per rail the smooth spectrum under the model: the cubic's coefficients.
+
+        ``np.polyval(coef, log10 k)`` is the level (dB re 1 m^2/(1/m)) at wavenumber ``k``.
+        """
+        return {rail: [float(c) for c in _cubic(rows)[2]]
+                for rail, rows in self.rail_levels_db(vehicle, track).items()}
 
     def scatter_db(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> float:
         """RMS of :meth:`residuals_db` (dB): the criterion's value."""
         return float(np.sqrt(np.mean(self.residuals_db(vehicle, track) ** 2)))
+
+
+def _cubic(rows):
+    """Stack a rail's rows and fit the cubic: ``(log10 k, level dB, coefficients)``."""
+    x = np.concatenate([r[0] for r in rows])
+    y = np.concatenate([r[1] for r in rows])
+    return x, y, np.linalg.lstsq(np.vander(x, POLY_DEGREE + 1), y, rcond=None)[0]
 
 
 def _rail_psd(H: np.ndarray, S: np.ndarray, sides: Sequence[str]) -> Dict[str, np.ndarray]:
@@ -169,17 +184,25 @@ class CalibrationResult:
         return self.chosen.track if self.applied else self.given_track
 
     def table(self) -> List[Dict]:
-        """One row per adjusted value: given, found, factor, sd, whether the data fix it."""
+        """One row per adjustable value: given, found, factor, sd, whether the data fix it.
+
+        Values the stepwise fit left alone (the data did not call for them) keep the given
+        value, with their prior spread as the uncertainty, ``fitted`` false.
+        """
         fit = self.chosen
         base_track = self.given_track if self.given_track is not None else mdl.Track()
+        items = VEHICLE_VALUES + (TRACK_VALUES if fit.track is not None else ())
         rows = []
-        for i, item in enumerate(fit.items):
+        for item in items:
             given = value_of(self.given_vehicle, base_track, item)
             found = value_of(fit.vehicle, fit.track, item)
+            i = fit.items.index(item) if item in fit.items else None
+            sd = fit.log_sd[i] if i is not None else item.prior_log_sd
             rows.append({'name': item.name, 'label': item.label, 'given': given,
                          'calibrated': found, 'factor': found / given,
-                         'relative_sd': float(np.expm1(fit.log_sd[i])),
-                         'identified': bool(fit.log_sd[i] < NOT_IDENTIFIED * item.prior_log_sd)})
+                         'relative_sd': float(np.expm1(min(sd, 5.0))), 'fitted': i is not None,
+                         'identified': bool(i is not None
+                                            and sd < NOT_IDENTIFIED * item.prior_log_sd)})
         return rows
 
     def inseparable(self) -> List[Tuple[str, str, float]]:
@@ -193,9 +216,36 @@ class CalibrationResult:
         return out
 
 
+def fit_stepwise(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[mdl.Track],
+                 items: Sequence[Adjustable]) -> Fit:
+    """Fit the ``CORE`` values, then add one at a time those that lower the scatter clearly.
+
+    A value joins only if its best fit brings the scatter below ``STEP_GAIN`` times the
+    current one: the criterion is blind to a smooth tilt of the spectrum, so a value whose
+    effect is mostly one (the bearing's mode above the band, the mass against the pads)
+    would otherwise follow the noise and tilt the estimate's top bands (measured: the bearing
+    fitted to 0.57x on a ballasted line, -3 dB at 8 cm, where the given value was right).
+    """
+    current = fit_model(criterion, vehicle, track, [it for it in items if it.name in CORE])
+    rest = [it for it in items if it.name not in CORE]
+    while rest:
+        trials = [fit_model(criterion, vehicle, track, current.items + (it,), start=current)
+                  for it in rest]
+        best = min(trials, key=lambda fit: fit.scatter_db)
+        if best.scatter_db >= STEP_GAIN * current.scatter_db:
+            break
+        current = best
+        rest = [it for it in rest if it not in best.items]
+    return current
+
+
 def fit_model(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[mdl.Track],
-              items: Sequence[Adjustable]) -> Fit:
-    """Minimise ``J`` (module docstring) over the log-factors of ``items``, from the given."""
+              items: Sequence[Adjustable], start: Optional[Fit] = None) -> Fit:
+    """Minimise ``J`` (module docstring) over the log-factors of ``items``.
+
+    From the given values (and, with a track, softer and stiffer support too), or from
+    ``start``'s values for the items it has.
+    """
     from scipy.optimize import least_squares
     items = tuple(items)
     prior_sd = np.array([it.prior_log_sd for it in items])
@@ -211,9 +261,9 @@ def fit_model(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[md
         return np.concatenate([weight * e, x / prior_sd])
 
     best = None
-    for start in _starts(items):
+    for x0 in _starts(items) if start is None else [_warm_start(items, start)]:
         # Tolerances of a 1e-4 relative change of J: far below the data's scatter.
-        sol = least_squares(residual, np.clip(start, low + 1e-9, high - 1e-9),
+        sol = least_squares(residual, np.clip(x0, low + 1e-9, high - 1e-9),
                             bounds=(low, high), x_scale=0.1, diff_step=1e-3, ftol=1e-4,
                             xtol=1e-4, max_nfev=MAX_EVALUATIONS)
         if best is None or sol.cost < best.cost:
@@ -226,6 +276,12 @@ def fit_model(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[md
     found_vehicle, found_track = model_at(best.x)
     return Fit('rigid' if track is None else 'ballasted', found_vehicle, found_track, items,
                best.x, sd, corr, scatter)
+
+
+def _warm_start(items: Sequence[Adjustable], fit: Fit) -> np.ndarray:
+    """Log-factors of ``items`` at ``fit``'s values (0 for the items it did not fit)."""
+    found = {it.name: x for it, x in zip(fit.items, fit.log_factor)}
+    return np.array([found.get(it.name, 0.0) for it in items])
 
 
 def _starts(items: Sequence[Adjustable]) -> List[np.ndarray]:
@@ -257,10 +313,10 @@ def calibrate(spectra: Sequence[CrossSpectra], f_hz: np.ndarray, vehicle: Vehicl
     scatter_given = criterion.scatter_db(vehicle, track)
     fits = {}
     if track_choice in ('auto', 'rigid'):
-        fits['rigid'] = fit_model(criterion, vehicle, None, VEHICLE_VALUES)
+        fits['rigid'] = fit_stepwise(criterion, vehicle, None, VEHICLE_VALUES)
     if track_choice in ('auto', 'ballasted'):
-        fits['ballasted'] = fit_model(criterion, vehicle, track or mdl.Track(),
-                                      VEHICLE_VALUES + TRACK_VALUES)
+        fits['ballasted'] = fit_stepwise(criterion, vehicle, track or mdl.Track(),
+                                         VEHICLE_VALUES + TRACK_VALUES)
     chosen = _choose(fits)
     other = next((f for k, f in fits.items() if f is not chosen), None)
     speeds = [cs.speed_mps for cs in spectra]

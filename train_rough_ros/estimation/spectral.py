@@ -14,7 +14,7 @@ response to a random roughness the fit assumes (measured on the default scenario
 stiffness found moved from 0.64x to 0.97x of the truth with it).
 """
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Set, Tuple
 
 import numpy as np
 
@@ -57,6 +57,7 @@ class SegmentCollector:
         self.window = np.hanning(self.n)
         self.min_speed_mps, self.keep = min_speed_mps, keep
         self.segments: List[Segment] = []
+        self.count = 0                 # segments added so far (kept or not)
         self.skipped = {'gap': 0, 'slow': 0, 'speed_change': 0}
         self._t = np.empty(0)
         self._y = np.empty((0, n_sensors))
@@ -116,6 +117,7 @@ class SegmentCollector:
         centred = (y - y.mean(axis=0)) * self.window[:, None]
         spectrum = np.fft.rfft(centred, axis=0)[self.band].astype(np.complex64)
         self.segments.append(Segment(float(t[self.n // 2]), float(speed[1]), spectrum))
+        self.count += 1
         if self.keep is not None and len(self.segments) > self.keep:
             del self.segments[0]
 
@@ -165,8 +167,14 @@ def speed_classes(speeds_mps: np.ndarray) -> np.ndarray:
 
 
 def trimmed_cross_spectra(segments: Sequence[Segment], groups: Sequence[Sequence[int]],
-                          fs_hz: float, window_power: float) -> List[CrossSpectra]:
-    """Cross-spectra per sensor group and speed class, impacts trimmed (module docstring)."""
+                          fs_hz: float, window_power: float,
+                          exclude: Optional[Set[Tuple[int, int]]] = None) -> List[CrossSpectra]:
+    """Cross-spectra per sensor group and speed class, impacts trimmed (module docstring).
+
+    ``exclude``: ``(segment index, group index)`` pairs left out (a stretch of other track).
+    """
+    if exclude:
+        return _excluded(segments, groups, fs_hz, window_power, exclude)
     if not segments:
         return []
     speeds = np.array([s.speed_mps for s in segments])
@@ -189,6 +197,15 @@ def trimmed_cross_spectra(segments: Sequence[Segment], groups: Sequence[Sequence
         for cs in found:
             cs.lines = lines
         out += found
+    return out
+
+
+def _excluded(segments, groups, fs_hz, window_power, exclude) -> List[CrossSpectra]:
+    """Each group's cross-spectra without its excluded segments."""
+    out = []
+    for g, group in enumerate(groups):
+        kept = [s for i, s in enumerate(segments) if (i, g) not in exclude]
+        out += trimmed_cross_spectra(kept, [group], fs_hz, window_power)
     return out
 
 

@@ -12,6 +12,8 @@ import os
 from pathlib import Path
 from typing import Dict, List
 
+import numpy as np
+
 from ..analysis.defects import defect_zones, read_defects_csv
 from ..analysis.overview import overview_of
 from ..errors import UserError
@@ -78,6 +80,14 @@ def evaluate_outputs(out_dir, truth_dir, figure: bool = False) -> Dict:
             min_squat_length_m=2 * speed_mps / summary['sampling_rate_hz'] if speed_mps else 0.0,
             weld_separability=weld_separability(truth, welds, shortest, longest)),
     }
+    zones = summary.get('track_changes')
+    if zones:
+        # Where the track differs from the calibrated model (flagged): judged without it too.
+        flagged = np.zeros(len(x), dtype=bool)
+        for zone in zones:
+            flagged |= (x >= zone['from_m']) & (x < zone['to_m'])
+        result['accuracy_outside_track_changes'] = compare(
+            grid, truth, shortest, longest, exclude=known | flagged)
     summary.update(result)
     _write_summary(out_dir, summary)
     if figure:

@@ -7,15 +7,17 @@ cross-spectra are then fitted (:func:`~train_rough_ros.estimation.model_calibrat
 calibrate`). Reading stops there: on a long recording the calibration costs its first
 kilometre, not the whole file.
 """
-from typing import Callable, Optional
+from typing import Callable, Optional, Set, Tuple
 
 import numpy as np
 
 from ..estimation.frontend import FrontEnd
-from ..estimation.model_calibration import calibrate, CalibrationResult, fit_band_hz
+from ..estimation.model_calibration import (calibrate, CalibrationResult, fit_band_hz,
+                                            MIN_SEGMENTS)
 from ..estimation.params import EstimatorParams
 from ..estimation.spectral import (groups_by_wheelset, SegmentCollector,
                                    trimmed_cross_spectra)
+from ..estimation.track_change import differs, TrackChangeMonitor
 from ..io.bag import imu_topic
 from ..io.mcap_stream import coalesced
 from ..model.linear import Track
@@ -87,6 +89,30 @@ def calibrate_recording(stream, vehicle: Vehicle, track: Optional[Track],
     spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
                                     collector.window_power)
     result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice)
+    other = _other_track(collector, result) if result.applied else set()
+    if other and len(collector.segments) - len(other) / len(groups) >= MIN_SEGMENTS:
+        # A bridge, slab or soft stretch in the data distorts the fit of the line's track:
+        # fit again without the windows the first fit says are on other track.
+        spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
+                                        collector.window_power, exclude=other)
+        result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice)
+        result.warnings.append(
+            f'calibration: {len(other)} of {len(collector.segments) * len(groups)} wheelset '
+            'windows left out: their track differs from the rest')
     result.distance_m = collector.distance_m()
     result.fs_hz = collector.fs_hz
     return result
+
+
+def _other_track(collector: SegmentCollector, result: CalibrationResult) -> Set[Tuple[int, int]]:
+    """``(segment, group)`` pairs whose track differs from the fitted one (:mod:`track_change`)."""
+    monitor = TrackChangeMonitor(result.vehicle, result.track, collector.fs_hz,
+                                 result.criterion.reference_cubics(result.vehicle, result.track),
+                                 fit_band_hz(collector.fs_hz),
+                                 segment_samples=collector.n)
+    out = set()
+    for i, segment in enumerate(collector.segments):
+        for g, fit in enumerate(monitor.window_fits(segment)):
+            if differs(fit.misfit):
+                out.add((i, g))
+    return out

@@ -42,6 +42,7 @@ class FirstPass:
     r_from_bag: Optional[float]
     first_t_s: float
     last_t_s: float
+    observer: object = None
 
 
 def sensor_blocks(batch, topics):
@@ -70,8 +71,10 @@ def rounded_rate_hz(fs_hz: float) -> float:
 class _Pass:
     """State of the pass: the front end, the instants waiting for the estimator, then it."""
 
-    def __init__(self, stream, vehicle: Vehicle, params: EstimatorParams, history_dir: Path):
+    def __init__(self, stream, vehicle: Vehicle, params: EstimatorParams, history_dir: Path,
+                 observer_factory=None):
         self.vehicle, self.params, self.history_dir = vehicle, params, history_dir
+        self.observer_factory, self.observer = observer_factory, None
         self.topics = [imu_topic(s.name) for s in vehicle.sensors]
         self.front = FrontEnd(len(self.topics), params.stamp_tolerance_s)
         self.waiting: List[Instants] = []
@@ -99,6 +102,8 @@ class _Pass:
         if self.estimator is None:
             self._build(force=True)
         self.estimator.finish()
+        if self.observer is not None:
+            self.observer.finish()
 
     def _handle(self, taken: Instants) -> None:
         if taken.time_jump:
@@ -112,7 +117,12 @@ class _Pass:
             self.waiting.append(taken)
             self._build()
         else:
-            _push(self.estimator, taken)
+            self._push(taken)
+
+    def _push(self, taken: Instants) -> None:
+        _push(self.estimator, taken)
+        if self.observer is not None:
+            self.observer.push(taken.t_s, taken.accel_mps2, taken.odometry)
 
     def _build(self, force: bool = False) -> None:
         t_s = np.concatenate([w.t_s for w in self.waiting])
@@ -135,8 +145,10 @@ class _Pass:
             self.vehicle, self.params, self.fs_hz, r_mps2_sq=self.r_from_bag,
             max_speed_mps=speed, history=History(self.history_dir, len(self.topics)),
             stream_output=False)
+        if self.observer_factory is not None:
+            self.observer = self.observer_factory(self.fs_hz)
         for taken in self.waiting:
-            _push(self.estimator, taken)
+            self._push(taken)
         self.waiting = []
 
 
@@ -149,9 +161,14 @@ def _push(estimator: RoughnessEstimator, taken: Instants) -> None:
 
 
 def first_pass(stream, vehicle: Vehicle, params: EstimatorParams, history_dir: Path,
-               progress: Optional[Callable[[float], None]] = None) -> FirstPass:
-    """Run the recording's batches through front end and estimator (see module docstring)."""
-    state = _Pass(stream, vehicle, params, history_dir)
+               progress: Optional[Callable[[float], None]] = None,
+               observer_factory: Optional[Callable[[float], object]] = None) -> FirstPass:
+    """Run the recording's batches through front end and estimator (see module docstring).
+
+    ``observer_factory(fs_hz)``, if given, makes an object that sees every instant too
+    (``push(t_s, accel, odometry)``, ``finish()``: the track-change monitor).
+    """
+    state = _Pass(stream, vehicle, params, history_dir, observer_factory)
     total = max(stream.total_bytes, 1)
     # The reader's merge of the chunks' columns runs in its own thread too: off the filter's.
     # Four chunks (~6 s of data) a step: the front end's and the estimator's per-step cost,
@@ -164,7 +181,7 @@ def first_pass(stream, vehicle: Vehicle, params: EstimatorParams, history_dir: P
     est = state.estimator
     est.counters.invalid_values += sum(state.front.counters.invalid)
     return FirstPass(est, state.front, state.fs_hz, state.r_from_bag,
-                     state.first_t_s or 0.0, state.last_t_s)
+                     state.first_t_s or 0.0, state.last_t_s, state.observer)
 
 
 def live_bins(stream, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
