@@ -98,6 +98,10 @@ def _draw_overview(ax, rail: str, overview, defects, summary, truth) -> None:
     if found:
         ax.plot([d.chainage_m for d in found], [-d.depth_m * 1e6 for d in found], 'kv', ms=6,
                 mfc='gold', label=f'detected defect ({len(found)})')
+    for i, zone in enumerate(summary.get('track_changes', [])):
+        # Where the calibrated track does not hold, the roughness is less reliable.
+        ax.axvspan(zone['from_m'], zone['to_m'], color='0.85', zorder=0,
+                   label='track differs from the calibrated model' if i == 0 else None)
     shortest, longest = summary['identifiable_band_m']
     ax.set_title(f'{rail} rail: roughness, band {format_wavelength(shortest)} to '
                  f'{longest:g} m', fontsize=10)

@@ -148,6 +148,8 @@ def _calibrated(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, tmp: P
     result = calibrate_recording(open_recording(bag_dir, vehicle), vehicle,
                                  load_track(params.track), params)
     write_calibration(result, tmp / 'calibration.yaml', str(bag_dir))
+    from .calibration_figure import calibration_figure
+    calibration_figure(result, tmp / 'calibration.png')
     for line in format_calibration(result):
         print(f'process: {line}', file=sys.stderr)
     record = {'mode': 'auto', 'track_file': 'calibration.yaml',

@@ -91,6 +91,37 @@ def _sections_part(out_dir: Path) -> str:
     return part
 
 
+def _calibration_part(out_dir: Path, summary) -> str:
+    """The calibration's values (given, found, uncertainty) and the track changes found."""
+    record = summary.get('calibration', {})
+    if record.get('mode', 'off') == 'off':
+        return ''
+    source = ('on this recording' if record['mode'] == 'auto'
+              else f"from {html.escape(str(record.get('file', '')))}")
+    scatter = ', '.join(f'{k} {v:.2f} dB' for k, v in record.get('scatter_db', {}).items())
+    part = (f"<h2>Calibration ({source})</h2><p>track: "
+            f"{html.escape(str(record.get('track_type')))}; spectral scatter: {scatter}; "
+            f"applied: {record.get('applied')}.</p>")
+    rows = [[name, f"{v['given']:.4g}", f"{v['calibrated']:.4g}", f"{v['factor']:.3f}",
+             f"{100 * v['relative_sd']:.1f}",
+             'fitted' if v.get('fitted', True) else 'kept as given']
+            for name, v in record.get('values', {}).items()]
+    part += _table(['value', 'given', 'calibrated', 'factor', '1 sd (%)', ''], rows,
+                   table_id='calibration')
+    for pair in record.get('inseparable', []):
+        part += (f"<p>{html.escape(' and '.join(pair['values']))}: correlation "
+                 f"{pair['correlation']:+.2f}, only their combination is fixed.</p>")
+    if record['mode'] == 'auto':
+        part += _image(out_dir / 'calibration.png', 'calibration criterion')
+    changes = summary.get('track_changes', [])
+    part += f'<h3>Track that differs from the calibrated model ({len(changes)})</h3>'
+    part += _table(['from (m)', 'to (m)', 'support stiffness factor'],
+                   [[f"{z['from_m']:.0f}", f"{z['to_m']:.0f}", f"{z['support_factor']:.2g}"]
+                    for z in changes], table_id='track_changes') if changes else \
+        '<p>None: the calibrated track fits the whole run.</p>'
+    return part
+
+
 def write_report(out_dir) -> Path:
     """Write ``report.html`` for a processed run in ``out_dir``."""
     out_dir = Path(out_dir)
@@ -111,6 +142,7 @@ def write_report(out_dir) -> Path:
                  _image(out_dir / 'roughness.png', 'roughness versus chainage'))
     parts.append(_defects_part(out_dir, summary))
     parts.append(_sections_part(out_dir))
+    parts.append(_calibration_part(out_dir, summary))
     page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Rail roughness '
             f'report</title><style>{_STYLE}</style></head><body>{"".join(parts)}</body></html>')
     path = out_dir / 'report.html'
