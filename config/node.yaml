@@ -23,6 +23,11 @@
     # --- filter ---------------------------------------------------------------------------
     model: reduced                # reduced (32 states) or full (50 states); + 32 with a track
     track: rigid                  # rigid, or a track file: ballasted (config/tracks/) or a path
+    # The model: "off" (quoted: a bare off is YAML's false), the vehicle and track files above;
+    # a calibration file (train-rough calibrate: its values and its track); or auto: the given
+    # model until 500 m of usable data are in, then the fit's (applied 15 s of data later,
+    # faded in over 3 s), re-fitted every 2 km on the last 1 km and taken if clearly better.
+    calibration: "off"
     filter: steady_state          # steady_state (constant gains) or time_varying
     discretization: tustin_prewarped
     q_p_m2: 1.0e-11               # input random walk, m^2 per sample

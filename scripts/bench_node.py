@@ -1,6 +1,6 @@
 """Benchmark: roughness_node live at 1x, 8 sensors at 1 kHz, for 60 s of data.
 
-Usage: python scripts/bench_node.py [--seconds 60] [--track ballasted]
+Usage: python scripts/bench_node.py [--seconds 60] [--track ballasted] [--calibration auto]
 
 Simulates the default scenario for the given duration, starts the node and the replay as
 separate processes (DDS on localhost), and prints the node's CPU use (% of one core, from
@@ -37,6 +37,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--track', default='rigid', help="the node's track parameter")
+    parser.add_argument('--calibration', default='off', help="the node's calibration parameter")
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ.update(ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -53,7 +54,8 @@ def main():
         write_simulation(simulate(scenario), f'{tmp}/bag')
         node = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.ros.node', '--ros-args',
                                  '--params-file', str(ROOT / 'config' / 'node.yaml'),
-                                 '-p', 'scale_calibration:=false', '-p', f'track:={args.track}'],
+                                 '-p', 'scale_calibration:=false', '-p', f'track:={args.track}',
+                                 '-p', f'calibration:={args.calibration}'],
                                 env=env)
         rclpy.init()
         probe = rclpy.create_node('bench_probe')
@@ -102,6 +104,7 @@ def main():
     lags = np.array(lags[len(lags) // 10:])
     print(f'bins final behind the leading wheelset: median {np.median(lags):.1f} m, '
           f'max {lags.max():.1f} m')
+    print(f"calibration: {diag.get('roughness_node: calibration')}")
     lost = sum(int(v.get('lost in transport', 0)) for v in inputs)
     print(f'samples: {received} received of {expected} sent ({expected - received} missing; '
           f'the node counted {lost} sequence gaps), {dropped} dropped by the node')

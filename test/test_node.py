@@ -158,6 +158,41 @@ def test_live_profile_matches_offline_processing(dds_run):
         assert abs(summary['odometry_scale_error']) < 1e-5
 
 
+def test_a_calibration_file_shows_in_diagnostics(tmp_path):
+    """Started with ``calibration: FILE``, the node filters with its values and says so."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from train_rough_ros.model.vehicle import load_vehicle, vehicle_to_dict
+    coach = load_vehicle(ROOT / 'config' / 'vehicles' / 'manchester_coach.yaml')
+    given = coach.contact.hertz_constant_n_per_m1p5
+    path = tmp_path / 'calibration.yaml'
+    path.write_text(yaml.safe_dump({
+        'calibration': {'applied': True, 'values': {'contact.hertz_constant_n_per_m1p5': {
+            'given': given, 'calibrated': 0.8 * given}}},
+        'vehicle': vehicle_to_dict(coach), 'track': 'rigid'}))
+    domain = 20 + os.getpid() % 20
+    node = _node(domain, '-p', f'calibration:={path}')
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    rclpy.init()
+    probe = rclpy.create_node('calibration_probe')
+    got = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', got.append, 10)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not got:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+    finally:
+        node.terminate()
+        node.wait(timeout=10)
+        probe.destroy_node()
+        rclpy.shutdown()
+    assert got, node.stderr.read()
+    status = {s.name: s for s in got[-1].status}['roughness_node: calibration']
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == DiagnosticStatus.OK, status.message
+    assert values['mode'] == 'file' and values['file'] == str(path)
+    assert values['Hertz constant: given, in use'].endswith('(x0.800)')
+
+
 @pytest.mark.parametrize('args, message', [
     (['-p', 'vehicle_file:=/nonexistent/coach.yaml'], 'file not found'),
     (['-p', 'q_p_m2:=-1.0'], 'q_p_m2: must be > 0'),

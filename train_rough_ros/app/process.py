@@ -130,18 +130,13 @@ def _calibrated(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, tmp: P
 
     Returns the vehicle and parameters to process with and the summary's record (None: off).
     """
-    from ..model.adjustable import calibrated_values
-    from ..io.yamlio import load_yaml
     if params.calibration == 'off':
         return vehicle, params, None
     if params.calibration != 'auto':
-        record = load_yaml(params.calibration)['calibration']
-        vehicle = calibrated_values(vehicle, {name: row['calibrated'] for name, row in
-                                              record.get('values', {}).items()
-                                              if record.get('applied', True)})
-        return vehicle, replace(params, track=params.calibration), {
-            'mode': 'file', 'file': params.calibration, 'track_file': params.calibration,
-            **record}
+        from ..pipeline.live import calibration_file_model
+        vehicle, params, record = calibration_file_model(vehicle, params)
+        return vehicle, params, {'mode': 'file', 'file': params.calibration,
+                                 'track_file': params.calibration, **record}
     from .calibrate import calibration_record, format_calibration, write_calibration
     from ..model.track_file import load_track
     from ..pipeline.calibration_pass import calibrate_recording
@@ -171,7 +166,7 @@ def _monitor_factory(vehicle: Vehicle, params: EstimatorParams, calibration):
 
 
 def _track_changes(run, vehicle: Vehicle, params: EstimatorParams):
-    """The monitor's windows on the track (final odometry scale): profile and zones."""
+    """Place the monitor's windows on the track (final odometry scale): profile and zones."""
     from ..estimation.track_change import support_profile
     if run.observer is None:
         return None, None

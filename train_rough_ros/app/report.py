@@ -92,7 +92,7 @@ def _sections_part(out_dir: Path) -> str:
 
 
 def _calibration_part(out_dir: Path, summary) -> str:
-    """The calibration's values (given, found, uncertainty) and the track changes found."""
+    """Describe the calibration (values given and found, uncertainty) and the track changes."""
     record = summary.get('calibration', {})
     if record.get('mode', 'off') == 'off':
         return ''

@@ -12,9 +12,22 @@ chainages (every ``calibration_window_m`` passed by the trailing wheel).
 
 Offline, a :class:`~.history.History` keeps each instant's per-wheel roughness on disk, and
 :meth:`RoughnessEstimator.refined` bins the run again with the final scale and band.
+
+Changing the model while running (:meth:`RoughnessEstimator.switch_model`, the live
+self-calibration): the new model's filter starts beside the old one on the same bias-free
+samples, each with its own drift high-pass, and after ``SWITCH_WARM_UP_S`` (its start-up
+transient has decayed, see ``prepare_model``) each wheel's roughness fades from the old filter's
+to the new one's over ``SWITCH_FADE_S`` (a raised cosine, ``r = (1 - w) r_old + w r_new``),
+before the old one is dropped. The fade acts on the high-passed roughness: the raw DKF outputs
+carry each its own random-walk drift (double poles at ``z = 1``, :mod:`.dkf`), which a blend of
+the raw values would pass on to the high-pass as a step; once the fade is over the output is
+the new filter's exactly. Both are counted in samples, so the bins stay chunk-invariant.
+The fusion weights stay the first model's: a calibration changes every wheelset's model alike,
+and the fusion uses only their ratios.
 """
+import copy
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Dict, Iterator, List, Optional, Tuple
 
@@ -32,6 +45,9 @@ from .binning import bandpass_taps, Bins, ChainageBinner, merge_bins, rails_of_w
 from .history import History
 from ..model.track_file import load_track
 from ..model.vehicle import rail_of_wheel, Vehicle
+
+SWITCH_WARM_UP_S = 2.0      # the new model's filter runs beside the old one this long first
+SWITCH_FADE_S = 1.0         # then each wheel's roughness fades from the old to the new
 
 
 @dataclass
@@ -84,6 +100,57 @@ def filter_model(vehicle: Vehicle, model: str, fs_hz: float, discretization: str
     return linear, ss
 
 
+@dataclass(frozen=True)
+class FilterModel:
+    """A model to filter with: vehicle, track (None: rigid), linear model, discrete model.
+
+    ``template``: a filter on it that has seen no data; the estimator starts copies of it.
+    """
+
+    vehicle: Vehicle = field(repr=False)
+    track: Optional[mdl.Track]
+    linear: object = field(repr=False)
+    ss: object = field(repr=False)
+    template: object = field(repr=False)
+
+
+@dataclass
+class ModelSwitch:
+    """One change of model (:meth:`RoughnessEstimator.switch_model`), in sample indices.
+
+    ``t_s`` and ``chainage_m``: the fade's middle sample and where the odometry reference point
+    was then (each wheel passes the switch at its own offset); None until the data reach it.
+    ``abrupt``: completed at once (a filter restart, or no data yet).
+    """
+
+    model: FilterModel = field(repr=False)
+    begin: int
+    fade_begin: int
+    fade_end: int
+    t_s: Optional[float] = None
+    chainage_m: Optional[float] = None
+    abrupt: bool = False
+
+
+@dataclass
+class _Switching:
+    """A switch under way: its record, the new model's filter and its drift high-pass state."""
+
+    record: ModelSwitch
+    filter: object
+    drift_zi: np.ndarray
+
+
+def _middle(record: ModelSwitch) -> int:
+    return (record.fade_begin + record.fade_end) // 2
+
+
+def _fade_weight(index: np.ndarray, begin: int, length: int) -> np.ndarray:
+    """Weight of the new model at sample ``index``: a raised cosine from 0 to 1 from ``begin``."""
+    a = np.clip((index - begin + 1) / max(length, 1), 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * a)
+
+
 class RoughnessEstimator:
     """Streaming DKF roughness estimation for one vehicle (see module docstring)."""
 
@@ -92,13 +159,14 @@ class RoughnessEstimator:
                  history: Optional[History] = None, stream_output: bool = True):
         self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
         self.inputs = [s.axle_box_index for s in vehicle.sensors]
-        self.linear_model, self.ss = filter_model(vehicle, params.model, fs_hz,
-                                                  params.discretization, tuple(self.inputs),
-                                                  load_track(params.track))
         r = params.r_mps2_sq or r_mps2_sq or params.default_r_mps2_sq
         self.covariances = Covariances(q_p=np.full(len(self.inputs), params.q_p_m2),
                                        q_x=params.q_x, r=np.full(len(vehicle.sensors), r))
+        self._set_model(self.prepare_model(vehicle, load_track(params.track)))
         self.filter = self._new_filter()
+        self._index = 0                          # samples filtered so far
+        self._switch: Optional[_Switching] = None
+        self.switches: List[ModelSwitch] = []
         steady = SteadyStateDKF(self.ss, self.covariances) if params.filter == 'time_varying' \
             else self.filter
         self.bias = BiasRemover(len(vehicle.sensors), params.bias_time_constant_s, fs_hz)
@@ -135,12 +203,56 @@ class RoughnessEstimator:
             if self.calibrating and not stream_output else None
         self._calibration_jobs: List = []
 
-    def _new_filter(self):
+    def prepare_model(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> FilterModel:
+        """Build the filter's model of ``vehicle`` on ``track`` (None: rigid), gains included.
+
+        The costly part of a change of model (discretisation and Riccati equations, 0.1-0.7 s),
+        so that it may run on a worker thread while the estimator filters: it reads only
+        the parameters and the covariances.
+        """
+        linear, ss = filter_model(vehicle, self.params.model, self.fs_hz,
+                                  self.params.discretization, tuple(self.inputs), track)
         if self.params.filter == 'time_varying':
-            return DualKalmanFilter(self.ss, self.covariances, p0_var=1e-8)
-        # After a gap the error left in the filter decays with the 1 Hz drift high-pass
-        # (tau ~0.16 s): 1.5 s brings a 20 mm disturbance below 2 um.
-        return SteadyStateDKF(self.ss, self.covariances, recover=int(1.5 * self.fs_hz))
+            template = DualKalmanFilter(ss, self.covariances, p0_var=1e-8)
+        else:
+            # After a gap the error left in the filter decays with the 1 Hz drift high-pass
+            # (tau ~0.16 s): 1.5 s brings a 20 mm disturbance below 2 um.
+            template = SteadyStateDKF(ss, self.covariances, recover=int(1.5 * self.fs_hz))
+        return FilterModel(vehicle, track, linear, ss, template)
+
+    def _set_model(self, model: FilterModel) -> None:
+        self.model = model
+        self.vehicle, self.track = model.vehicle, model.track
+        self.linear_model, self.ss = model.linear, model.ss
+
+    def _new_filter(self, model: Optional[FilterModel] = None):
+        return copy.deepcopy((model or self.model).template)
+
+    def switch_model(self, model: FilterModel, fade: bool = True) -> ModelSwitch:
+        """Filter with ``model`` from the next sample on, without a jump (module docstring).
+
+        The new filter warms up beside the old one for ``SWITCH_WARM_UP_S``, then the output
+        fades to it over ``SWITCH_FADE_S``; a switch still under way completes first. With
+        ``fade=False`` the model changes at once (before any data, e.g. after a restart).
+        """
+        if self._switch is not None:
+            self._switch.record.abrupt = True
+            self._adopt()
+        warm = int(round(SWITCH_WARM_UP_S * self.fs_hz))
+        fade_n = int(round(SWITCH_FADE_S * self.fs_hz))
+        record = ModelSwitch(model, self._index, self._index + warm, self._index + warm + fade_n)
+        self.switches.append(record)
+        self._switch = _Switching(record, self._new_filter(model), np.zeros_like(self._drift_zi))
+        if not fade:
+            record.abrupt = True
+            self._adopt()
+        return record
+
+    def _adopt(self) -> None:
+        """Drop the old filter: the new one (and its high-pass state) carries on alone."""
+        switching, self._switch = self._switch, None
+        self.filter, self._drift_zi = switching.filter, switching.drift_zi
+        self._set_model(switching.record.model)
 
     def _new_binner(self, taps: np.ndarray) -> ChainageBinner:
         return ChainageBinner(self.inputs, self.offsets, self.weights, self.params.bin_m,
@@ -192,14 +304,11 @@ class RoughnessEstimator:
 
     def _filter_chunk(self, t_s: np.ndarray, accel: np.ndarray) -> None:
         y = self.bias.apply(accel)
-        if isinstance(self.filter, SteadyStateDKF):
-            # Keep the drift high-pass fed with the filter's values through a gap (a switch
-            # to zeros and back would leave a step); blank the result instead.
-            raw = self.filter.run(y, blank=False)
-            unknown = self.filter.last_unknown.copy()
-        else:
-            raw = self.filter.run(y)
-            unknown = ~np.isfinite(raw)
+        r, unknown, self._drift_zi = self._run_filter(self.filter, y, self._drift_zi)
+        index = self._index + np.arange(len(y))
+        self._index += len(y)
+        if self._switch is not None:
+            r, unknown = self._blend(t_s, y, r, unknown, index)
         if unknown.any():
             # The gap also disturbs the other wheel of the same wheelset (they share its
             # bounce and roll): leave both out meanwhile.
@@ -207,16 +316,46 @@ class RoughnessEstimator:
                 partner = self.inputs.index(w ^ 1) if (w ^ 1) in self.inputs else None
                 if partner is not None:
                     unknown[:, partner] |= unknown[:, i]
-        r, self._drift_zi = sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0),
-                                    self._drift_zi)
         r[unknown] = np.nan
         self._pending_t = np.concatenate([self._pending_t, t_s - self.params.sensor_delay_s])
         self._pending_r = np.vstack([self._pending_r, r])
+        if self._switch is not None and self._index > max(self._switch.record.fade_end - 1,
+                                                          _middle(self._switch.record)):
+            self._adopt()
+
+    def _run_filter(self, dkf, y: np.ndarray, drift_zi: np.ndarray):
+        """One filter and its drift high-pass on ``y``: roughness, unknown mask, new state."""
+        if isinstance(dkf, SteadyStateDKF):
+            # Keep the drift high-pass fed with the filter's values through a gap (a switch
+            # to zeros and back would leave a step); blank the result instead.
+            raw = dkf.run(y, blank=False)
+            unknown = dkf.last_unknown.copy()
+        else:
+            raw = dkf.run(y)
+            unknown = ~np.isfinite(raw)
+        r, drift_zi = sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0), drift_zi)
+        return r, unknown, drift_zi
+
+    def _blend(self, t_s, y, r_old, unknown_old, index):
+        """Run the new model's filter too; fade the roughness to it (module docstring)."""
+        switching = self._switch
+        record = switching.record
+        r_new, unknown_new, switching.drift_zi = self._run_filter(switching.filter, y,
+                                                                  switching.drift_zi)
+        w = _fade_weight(index, record.fade_begin, record.fade_end - record.fade_begin)
+        middle = _middle(record)
+        if index[0] <= middle <= index[-1]:
+            record.t_s = float(t_s[middle - index[0]] - self.params.sensor_delay_s)
+        unknown = (unknown_old & (w < 1.0)[:, None]) | (unknown_new & (w > 0.0)[:, None])
+        return r_old + w[:, None] * (r_new - r_old), unknown
 
     def _reset(self) -> Dict[str, Bins]:
         """Restart the filter after a gap; returns the bins that what came before finished."""
         self.counters.resets += 1
         out = self._map_and_bin()
+        if self._switch is not None:      # the restart ends the fade: the new model now
+            self._switch.record.abrupt = True
+            self._adopt()
         self.filter = self._new_filter()
         self._drift_zi[:] = 0.0
         self.binner.break_gap()
@@ -254,6 +393,11 @@ class RoughnessEstimator:
         if self.history is not None:
             self.history.add_samples(t, r)
         d, v = self.odometry.at(t)
+        for record in self.switches:
+            if record.chainage_m is None and record.t_s is not None and \
+                    t[0] <= record.t_s <= t[-1]:
+                record.chainage_m = float(self._chainage(np.interp(record.t_s, t, d),
+                                                         self.scale_error))
         moving = v >= self.params.min_speed_mps
         self.counters.stopped_samples += int((~moving).sum())
         x_raw = self._chainage(d, 0.0)

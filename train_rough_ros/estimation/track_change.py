@@ -172,7 +172,7 @@ class SupportProfile:
         return far & (self.evidence > EVIDENCE)
 
     def zones(self) -> List[Dict]:
-        """The flagged stretches (:func:`flagged_zones`)."""
+        """Return the flagged stretches (:func:`flagged_zones`)."""
         return flagged_zones(self)
 
 

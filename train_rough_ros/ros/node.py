@@ -9,7 +9,7 @@ publishes
   message per finished chainage bin, ``point.x`` chainage (m), ``point.z`` roughness (m);
 * ``~/defects`` (``diagnostic_msgs/DiagnosticArray``, reliable, transient local): one status
   per detected defect;
-* ``/diagnostics`` at 1 Hz: input rates, drops, latency, filter state.
+* ``/diagnostics`` at 1 Hz: input rates, drops, latency, filter state, model calibration.
 
 Parameters are declared with descriptors (``config/node.yaml`` documents each); a wrong one
 stops the node at start with one line.
@@ -40,6 +40,9 @@ from ..model.vehicle import load_vehicle, sensors_from_list
 
 NODE_NAME = 'roughness_node'
 _ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
+_DESCRIPTIONS = {
+    'calibration': 'the model: off (the files given), auto (self-calibrate on the first 500 m, '
+                   're-fit every 2 km) or a calibration file (train-rough calibrate)'}
 
 
 def _polled_group():
@@ -58,9 +61,10 @@ def _polled_group():
     return PolledGroup()
 
 
-def _descriptor(description: str, read_only: bool = True):
+def _descriptor(description: str, read_only: bool = True, dynamic_typing: bool = False):
     from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(description=description, read_only=read_only)
+    return ParameterDescriptor(description=description, read_only=read_only,
+                               dynamic_typing=dynamic_typing)
 
 
 class RoughnessNode:
@@ -92,7 +96,8 @@ class RoughnessNode:
             f'{len(vehicle.sensors)} sensors on {vehicle.name!r}; model '
             f'{params.model}, filter {params.filter}; band '
             f'{self.live.estimator.shortest_m * 100:.1f} cm to {params.longest_wavelength_m} m; '
-            f'bins final ~{self._final_distance_m():.1f} m behind the leading wheelset')
+            f'bins final ~{self._final_distance_m():.1f} m behind the leading wheelset; '
+            f'calibration {params.calibration}')
 
     # ------------------------------------------------------------- parameters
     def _declare(self) -> None:
@@ -131,7 +136,10 @@ class RoughnessNode:
             if f.name in _ESTIMATOR_SKIP:
                 continue
             default = getattr(EstimatorParams(), f.name)
-            n.declare_parameter(f.name, default, d(f'estimator: {f.name} (see params.py)'))
+            # calibration: a bare off on the command line reads as the boolean false.
+            n.declare_parameter(f.name, default, d(
+                _DESCRIPTIONS.get(f.name, f'estimator: {f.name} (see params.py)'),
+                dynamic_typing=f.name == 'calibration'))
         for f in fields(DetectorParams):
             default = getattr(DetectorParams(), f.name)
             value = list(default) if isinstance(default, tuple) else default
@@ -140,6 +148,8 @@ class RoughnessNode:
     def _estimator_params(self) -> EstimatorParams:
         values = {f.name: self.node.get_parameter(f.name).value
                   for f in fields(EstimatorParams) if f.name not in _ESTIMATOR_SKIP}
+        if values['calibration'] is False:
+            values['calibration'] = 'off'
         shortest = self.node.get_parameter('shortest_wavelength_m').value
         params = params_from_dict(values, source=f'{NODE_NAME} parameters')
         return replace(params, shortest_wavelength_m=shortest if shortest > 0 else None)
@@ -299,9 +309,11 @@ class RoughnessNode:
         array = DiagnosticArray()
         array.header.stamp = self.node.get_clock().now().to_msg()
         array.status = (self._input_statuses(rates) + [self._odometry_status(odom_rate, silent),
-                        self._filter_status(stopped, implausible)])
+                        self._filter_status(stopped, implausible), self._calibration_status()])
         self.pub_diag.publish(array)
         self._log_events(silent, stopped, implausible)
+        for line in self.live.calibration_events():
+            self.node.get_logger().info(line)
 
     def _input_statuses(self, rates) -> list:
         from diagnostic_msgs.msg import DiagnosticStatus
@@ -343,13 +355,21 @@ class RoughnessNode:
             DiagnosticStatus.WARN if implausible else DiagnosticStatus.OK,
             ('roughness implausibly high: check the vehicle file and the track'
              if implausible else 'stopped: nothing binned' if stopped else 'running'),
-            {'model': self.live.params.model, 'track': self.live.params.track,
+            {'model': self.live.params.model, 'track': self.live.track_name,
              'filter': self.live.params.filter, **excess,
              'odometry scale error': est.scale_error, 'filter resets (gaps)': est.counters.resets,
              'resets (time jumps)': h.resets_time_jump, 'bins published': h.bins_published,
              'defects': h.defects, 'latency p50 (s)': float(np.percentile(latencies, 50)),
              'latency p99 (s)': float(np.percentile(latencies, 99)),
              'undecodable messages': self.bad_messages})
+
+    def _calibration_status(self):
+        """Report the model in use: mode, self-calibration state, values given and in use."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import status
+        ok, message, values = self.live.calibration_status()
+        return status(f'{NODE_NAME}: calibration',
+                      DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message, values)
 
     def _log_events(self, silent: bool, stopped: bool, implausible) -> None:
         h, est = self.live.health, self.live.estimator
@@ -369,7 +389,7 @@ class RoughnessNode:
         for rail in self.live.levels:
             states[f'{rail} rail: roughness more than {IMPLAUSIBLE_EXCESS_DB:.0f} dB above '
                    'ISO 3095, implausible: check the vehicle file and the track (the filter '
-                   f'assumes {self.live.params.track} track)'] = rail in implausible
+                   f'assumes {self.live.track_name} track)'] = rail in implausible
         for line in self._events.lines(counters, states, time.monotonic()):
             self.node.get_logger().warning(line)
 
