@@ -132,7 +132,8 @@ class SectionLevels:
         return out
 
 
-def write_sections_csv(path, sections: Sequence[SectionLevels], support=None) -> None:
+def write_sections_csv(path, sections: Sequence[SectionLevels], support=None,
+                       sleepers: Sequence = ()) -> None:
     """``section_start_m,rail,L_<band>_db...,max_excess_db`` (dB re 1 um), rail by rail.
 
     With ``support`` (the track-change monitor's profile: ``cell_m``, ``best_factor``,
@@ -144,6 +145,8 @@ def write_sections_csv(path, sections: Sequence[SectionLevels], support=None) ->
     bands = sections[0].bands_m if sections else np.zeros(0)
     names = [f"L_{format_wavelength(b).replace(' ', '')}_db" for b in bands]
     extra = ['track_flag', 'support_factor'] if support is not None else []
+    extra += SLEEPER_COLUMNS
+    by_section = {(row.rail, round(row.start_m, 3)): row for row in sleepers}
     with open(path, 'w', encoding='utf-8') as stream:
         stream.write(','.join(['section_start_m', 'rail'] + names + ['max_excess_db'] + extra)
                      + '\n')
@@ -155,7 +158,21 @@ def write_sections_csv(path, sections: Sequence[SectionLevels], support=None) ->
                 tail = ['' if not np.isfinite(excess) else f'{excess:.2f}']
                 if support is not None:
                     tail += _support_cells(support, x0, accumulator.section_m)
+                tail += _sleeper_cells(by_section.get((accumulator.rail, round(x0, 3))))
                 stream.write(','.join([f'{x0:.1f}', accumulator.rail] + cells + tail) + '\n')
+
+
+SLEEPER_COLUMNS = ['sleeper_spacing_m', 'sleeper_line_um', 'sleeper_line_all_um',
+                   'support_variation']
+
+
+def _sleeper_cells(row) -> List[str]:
+    """The sleeper columns of one section (empty cells where unknown or no line)."""
+    if row is None:
+        return [''] * len(SLEEPER_COLUMNS)
+    values = (row.spacing_m, row.line_um, row.line_all_um, row.stiffness_variation)
+    formats = ('{:.4f}', '{:.2f}', '{:.2f}', '{:.4f}')
+    return ['' if not np.isfinite(v) else f.format(v) for v, f in zip(values, formats)]
 
 
 def _support_cells(support, start_m: float, section_m: float) -> List[str]:

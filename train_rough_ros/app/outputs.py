@@ -20,13 +20,15 @@ from ..estimation.binning import bandpass_taps, Bins
 from ..estimation.params import EstimatorParams
 from ..io.csvio import RoughnessCsvWriter
 from ..pipeline.consumers import BinConsumers
+from ..pipeline.support import SupportStage
 
 
 class RunOutputs:
     """Streaming sinks of one run's bins: CSV, defects, sections, overview (see module doc)."""
 
     def __init__(self, csv_path: Path, rails: List[str], params: EstimatorParams,
-                 shortest_m: float, detector_params: DetectorParams, section_m: float):
+                 shortest_m: float, detector_params: DetectorParams, section_m: float,
+                 support: Optional[SupportStage] = None):
         self.shortest_m, self.detector_params = shortest_m, detector_params
         self.top_speed_mps: Optional[float] = None
         taps = bandpass_taps(params.bin_m, params.longest_wavelength_m, shortest_m)
@@ -37,6 +39,8 @@ class RunOutputs:
         self.defects: List = []
         self.bins_written = 0
         self.support = None           # the track-change monitor's profile, if it ran
+        # Sleeper passing out of the bins before every output (pipeline/support.py).
+        self.sleepers = support or SupportStage(rails, params.bin_m, shortest_m, section_m)
         # The two rails' detectors run side by side (most of the refinement's time), and the
         # CSV is formatted and written beside them, in order, by a thread of its own.
         self._pool = ThreadPoolExecutor(max_workers=2)
@@ -62,6 +66,9 @@ class RunOutputs:
         zooms take defects up to 25 m after their bins).
         """
         self._collect()
+        self._push_clean(self.sleepers.push(bins))
+
+    def _push_clean(self, bins: Dict[str, Bins]) -> None:
         for rail, b in bins.items():
             if len(b.chainage_m):
                 self._writes.append(self._writer.submit(self.csv.push, rail, b.chainage_m,
@@ -87,6 +94,8 @@ class RunOutputs:
     def close(self) -> None:
         """End of the run: last detections and sections, the CSV's last rows."""
         self._collect()
+        self._push_clean(self.sleepers.flush())
+        self._collect()
         self._pool.shutdown()
         for job in self._writes:
             job.result()
@@ -104,7 +113,7 @@ class RunOutputs:
         """Write ``defects.csv`` and ``sections.csv``."""
         write_defects_csv(out_dir / 'defects.csv', self.defects)
         write_sections_csv(out_dir / 'sections.csv', list(self.consumers.sections.values()),
-                           self.support)
+                           self.support, self.sleepers.rows)
 
     def section_summary(self) -> Dict:
         """Return the ``sections`` entry of ``summary.json``."""

@@ -105,6 +105,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
         summary = run_summary(bag_dir, vehicle, params, run, stream, outputs, stages,
                               startup_s)
         summary['calibration'] = calibration or {'mode': 'off'}
+        summary['sleepers'] = outputs.sleepers.summary()
         if changes is not None:
             summary['track_changes'] = changes
             summary['warnings'] += [track_change_warning(z) for z in changes]
@@ -194,8 +195,13 @@ def _refine(run, tmp: Path, params: EstimatorParams, detector_params: DetectorPa
     speeds = run.estimator.history.odometry()[:, 2]
     top_speed = float(np.percentile(speeds, 99)) if len(speeds) else None
     shortest_m = shortest_wavelength_m(params, run.fs_hz, top_speed)
-    outputs = RunOutputs(tmp / 'roughness.csv', sorted(run.estimator.rails), params,
-                         shortest_m, detector_params, section_m)
+    from ..model.track_file import load_track
+    from ..pipeline.support import SupportStage
+    rails = sorted(run.estimator.rails)
+    support = SupportStage.for_model(rails, params.bin_m, shortest_m, run.estimator.linear_model,
+                                     load_track(params.track), section_m=section_m)
+    outputs = RunOutputs(tmp / 'roughness.csv', rails, params, shortest_m, detector_params,
+                         section_m, support)
     outputs.top_speed_mps = top_speed
     for bins in run.estimator.refined(shortest_m):
         outputs.push(bins)

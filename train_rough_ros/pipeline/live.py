@@ -45,8 +45,10 @@ from ..estimation.spectral import groups_by_wheelset, SegmentCollector, trimmed_
 from ..io.yamlio import load_yaml
 from ..model.adjustable import calibrated_values, value_of, VEHICLE_VALUES
 from ..model.linear import Track
+from ..model.track_file import load_track
 from ..model.vehicle import Vehicle
 from .consumers import BinConsumers
+from .support import SupportStage
 
 LATENCY_WINDOW = 1000          # latencies kept for the percentiles in /diagnostics
 AUTO_FIRST_M = 500.0           # calibration: auto fits first on this much usable data
@@ -281,6 +283,10 @@ class LiveEstimator:
         self.consumers = BinConsumers(sorted(self.estimator.rails), self.params.bin_m,
                                       self.estimator.taps, self.estimator.shortest_m,
                                       self.detector_params, keep_sections=False)
+        # Sleeper passing out of the bins before the detectors and the topics (as offline).
+        self.support = SupportStage.for_model(
+            sorted(self.estimator.rails), self.params.bin_m, self.estimator.shortest_m,
+            self.estimator.linear_model, load_track(self.params.track), keep=False)
 
     @property
     def levels(self) -> Dict[str, LevelMonitor]:
@@ -336,6 +342,7 @@ class LiveEstimator:
             bins = self._filter(taken.t_s, taken.accel_mps2)
         if flush:
             bins = merge_bins(bins, self.estimator.finish())
+        bins = self.support.push_all(bins, flush)
         self.health.dropped_no_odometry += self.estimator.drop_waiting(self.odom_timeout_s)
         out['bins'] = bins
         self.health.bins_published += sum(len(b.chainage_m) for b in bins.values())
