@@ -167,7 +167,7 @@ SLEEPER_COLUMNS = ['sleeper_spacing_m', 'sleeper_line_um', 'sleeper_line_all_um'
 
 
 def _sleeper_cells(row) -> List[str]:
-    """The sleeper columns of one section (empty cells where unknown or no line)."""
+    """Return the sleeper columns of one section (empty cells where unknown or no line)."""
     if row is None:
         return [''] * len(SLEEPER_COLUMNS)
     values = (row.spacing_m, row.line_um, row.line_all_um, row.stiffness_variation)

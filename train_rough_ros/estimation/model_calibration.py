@@ -52,9 +52,12 @@ TOP_FRACTION_OF_FS = 0.3   # above: the sensors' anti-alias filter
 TRACK_GAIN = 0.8           # ballasted only if it brings the scatter below this x rigid's
 MIN_SEGMENTS = 20          # fewer kept segments (~200 m at 20 m/s): too short to calibrate
 NOT_IDENTIFIED = 0.7       # posterior sd above this x the prior's: the data do not fix it
-CORE = ('contact.hertz_constant_n_per_m1p5', 'track.pad_stiffness_n_per_m',
-        'track.ballast_stiffness_n_per_m')   # always fitted: they place the resonances
-STEP_GAIN = 0.9            # another value is fitted only if it lowers the scatter below this x
+# Always fitted, as they place the resonances: on rigid track the contact (the wheelset on
+# its contact), on ballasted track the support (the contact then matters little).
+CORE_RIGID = ('contact.hertz_constant_n_per_m1p5',)
+CORE_BALLASTED = ('track.pad_stiffness_n_per_m', 'track.ballast_stiffness_n_per_m')
+STEP_GAIN = 0.95           # another value is fitted only if it lowers the scatter below this x
+STEP_CHI2 = 20.0           # ... and the data term of J by this much (_clearly_better)
 MAX_EVALUATIONS = 60       # per start (each evaluation is one Jacobian too)
 INSEPARABLE = 0.8          # |correlation| above: the data fix only a combination
 
@@ -218,25 +221,54 @@ class CalibrationResult:
 
 def fit_stepwise(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[mdl.Track],
                  items: Sequence[Adjustable]) -> Fit:
-    """Fit the ``CORE`` values, then add one at a time those that lower the scatter clearly.
+    """Fit the core values, then add one at a time those that lower the scatter clearly.
 
-    A value joins only if its best fit brings the scatter below ``STEP_GAIN`` times the
-    current one: the criterion is blind to a smooth tilt of the spectrum, so a value whose
-    effect is mostly one (the bearing's mode above the band, the mass against the pads)
+    A value joins only if its best fit lowers the scatter clearly (:func:`_clearly_better`):
+    the criterion is blind to a smooth tilt of the spectrum, so a value whose effect is mostly
+    one (the bearing's mode above the band, the mass against the pads)
     would otherwise follow the noise and tilt the estimate's top bands (measured: the bearing
     fitted to 0.57x on a ballasted line, -3 dB at 8 cm, where the given value was right).
     """
-    current = fit_model(criterion, vehicle, track, [it for it in items if it.name in CORE])
-    rest = [it for it in items if it.name not in CORE]
+    core = CORE_BALLASTED if track is not None else CORE_RIGID
+    current = fit_model(criterion, vehicle, track, [it for it in items if it.name in core])
+    rest = [it for it in items if it.name not in core]
     while rest:
         trials = [fit_model(criterion, vehicle, track, current.items + (it,), start=current)
                   for it in rest]
         best = min(trials, key=lambda fit: fit.scatter_db)
-        if best.scatter_db >= STEP_GAIN * current.scatter_db:
+        if not _clearly_better(criterion, best, current):
             break
         current = best
         rest = [it for it in rest if it not in best.items]
-    return current
+    return _without_unidentified(criterion, vehicle, track, current, core)
+
+
+def _clearly_better(criterion: SpectralCriterion, new: Fit, old: Fit) -> bool:
+    """Whether ``new`` lowers the scatter clearly: below ``STEP_GAIN`` x and by ``STEP_CHI2``.
+
+    The second test is the drop of ``n_eff mean(e^2) / sigma_dB^2`` (the data term of ``J``):
+    a 10 % lower scatter on a well-fitted run (0.16 -> 0.14 dB, a noise fit) is a drop of ~2,
+    a bearing given x0.3 brought back a drop of ~185.
+    """
+    drop = criterion.n_eff * (old.scatter_db ** 2 - new.scatter_db ** 2) / DATA_SD_DB ** 2
+    return new.scatter_db < STEP_GAIN * old.scatter_db and drop > STEP_CHI2
+
+
+def _without_unidentified(criterion, vehicle, track, fit: Fit, core) -> Fit:
+    """Fit again without the values the data do not fix (they go back to the given).
+
+    A value whose posterior spread stays near its prior's may still have moved far, following
+    another value's error (measured: the Hertz constant to its bound, x3, standing in for a
+    bearing given x0.3 on a ballasted line, 4 sensors): it would be applied unsupported.
+    """
+    while True:
+        loose = [it for i, it in enumerate(fit.items) if it.name not in core
+                 and fit.log_sd[i] >= NOT_IDENTIFIED * it.prior_log_sd]
+        if not loose:
+            return fit
+        # The core values are never loose, so something is always left to fit.
+        fit = fit_model(criterion, vehicle, track, [it for it in fit.items if it not in loose],
+                        start=fit)
 
 
 def fit_model(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[mdl.Track],

@@ -4,7 +4,8 @@ Each value is named as in its file (``contact.hertz_constant_n_per_m1p5`` in a v
 ``track.pad_stiffness_n_per_m`` in a track file) and is changed by a factor. The prior
 spread says how well a user who fits sensors to a train usually knows it (a standard
 deviation of the natural log of the factor): the Hertz constant depends on the profiles and
-their wear (+-20-30 %), a bearing's radial stiffness is rarely published (a factor of 3),
+their wear (+-20-30 %), a bearing's radial stiffness is rarely published (a factor of 10:
+the prior barely holds it; the stepwise fit decides whether it moves at all),
 the unsprung mass is known to a few per cent, a track's pads and ballast to a factor of 2-3.
 """
 from dataclasses import dataclass, replace
@@ -39,7 +40,7 @@ class Adjustable:
 VEHICLE_VALUES = (
     Adjustable('contact.hertz_constant_n_per_m1p5', np.log(1.5), (0.3, 3.0), 'Hertz constant'),
     Adjustable('contact.damping_ns_per_m', np.log(2.0), (0.25, 4.0), 'contact damping'),
-    Adjustable('bearing.stiffness_n_per_m', np.log(3.0), (0.1, 10.0), 'bearing stiffness'),
+    Adjustable('bearing.stiffness_n_per_m', np.log(10.0), (0.1, 10.0), 'bearing stiffness'),
     Adjustable('wheelset.mass_kg', 0.15, (0.6, 1.6), 'wheelset mass'),
 )
 TRACK_VALUES = (
