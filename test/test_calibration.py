@@ -130,3 +130,14 @@ def test_process_calibrate_records_and_uses_the_calibration(runs, tmp_path):
     assert load_vehicle(tmp_path / 'out' / 'calibration.yaml').contact. \
         hertz_constant_n_per_m1p5 == pytest.approx(8.6e10, rel=0.03)
     assert summary['track'] == 'calibration.yaml'
+
+
+@pytest.mark.slow
+def test_too_smooth_a_rail_keeps_the_given_model(runs):
+    """A smooth rail (the accelerations mostly sensor noise): a warning, the model kept."""
+    bag, vehicle = runs('no_defects', length_m=300.0, random_roughness=False)
+    wrong, _ = adjusted(vehicle, None, {HERTZ: 1.25})
+    result = calibrate_recording(open_recording(bag, wrong), wrong, None, EstimatorParams())
+    assert not result.applied
+    assert any('too smooth' in w for w in result.warnings)
+    assert result.vehicle == wrong

@@ -50,6 +50,7 @@ BANDS_PER_OCTAVE = 12
 F_LOW_HZ = 10.0            # below: the primary suspension and the bias filter
 TOP_FRACTION_OF_FS = 0.3   # above: the sensors' anti-alias filter
 TRACK_GAIN = 0.8           # ballasted only if it brings the scatter below this x rigid's
+MIN_SNR_DB = 10.0          # spectra less far above the sensors' noise: too smooth
 MIN_SEGMENTS = 20          # fewer kept segments (~200 m at 20 m/s): too short to calibrate
 NOT_IDENTIFIED = 0.7       # posterior sd above this x the prior's: the data do not fix it
 # Always fitted, as they place the resonances: on rigid track the contact (the wheelset on
@@ -175,6 +176,7 @@ class CalibrationResult:
     distance_m: float = 0.0        # data the spectra came from
     fs_hz: float = 0.0
     criterion: Optional[SpectralCriterion] = None   # for the figure
+    snr_db: float = np.inf          # the spectra above the sensors' noise (inf: unknown)
 
     @property
     def vehicle(self) -> Vehicle:
@@ -329,13 +331,28 @@ def _starts(items: Sequence[Adjustable]) -> List[np.ndarray]:
     return starts
 
 
+def signal_to_noise_db(spectra: Sequence[CrossSpectra], noise_psd: float) -> float:
+    """Median over the fitted band of the sensors' mean PSD over the noise's (dB).
+
+    ``noise_psd`` the sensors' white noise, ``2 R / fs`` ((m/s^2)^2/Hz) for a variance ``R``.
+    """
+    if not spectra or noise_psd <= 0:
+        return np.inf
+    mean_psd = np.concatenate([np.trace(cs.S, axis1=1, axis2=2).real / len(cs.sensors)
+                               for cs in spectra])
+    return float(10.0 * np.log10(np.median(mean_psd) / noise_psd))
+
+
 def calibrate(spectra: Sequence[CrossSpectra], f_hz: np.ndarray, vehicle: Vehicle,
-              track: Optional[mdl.Track], *, track_choice: str = 'auto') -> CalibrationResult:
+              track: Optional[mdl.Track], *, track_choice: str = 'auto',
+              noise_psd: float = 0.0) -> CalibrationResult:
     """Fit the vehicle (and track) to the recording's cross-spectra; choose the track type.
 
     ``track_choice``: ``auto`` (fit rigid and ballasted, keep the clearly better),
     ``rigid`` or ``ballasted`` (that type only). The given ``track`` (None: rigid) is the
     prior and the start; a rigid start gets the default ballasted track for the other fit.
+    ``noise_psd``: the sensors' noise floor ((m/s^2)^2/Hz, 0: unknown); spectra less than
+    ``MIN_SNR_DB`` above it are too smooth to calibrate on (the given model is kept).
     """
     wheelsets = [s.wheelset for s in vehicle.sensors]
     sides = [s.side for s in vehicle.sensors]
@@ -358,6 +375,7 @@ def calibrate(spectra: Sequence[CrossSpectra], f_hz: np.ndarray, vehicle: Vehicl
         segments_used=sum(cs.used for cs in spectra) // max(1, _groups(spectra)),
         segments_trimmed=sum(cs.trimmed for cs in spectra) // max(1, _groups(spectra)),
         speeds_mps=(min(speeds), max(speeds)), criterion=criterion)
+    result.snr_db = signal_to_noise_db(spectra, noise_psd)
     _guard(result)
     return result
 
@@ -381,6 +399,12 @@ def _guard(result: CalibrationResult) -> None:
         result.warnings.append(
             f'calibration: only {result.segments_used} usable segments of data (need '
             f'{MIN_SEGMENTS}, ~200 m at speed): the given model is kept')
+    elif result.snr_db < MIN_SNR_DB:
+        result.applied = False
+        result.warnings.append(
+            f'calibration: the accelerations stand only {result.snr_db:.0f} dB above the '
+            f'sensors\' noise (need {MIN_SNR_DB:.0f} dB): the rail is too smooth (or the '
+            'noise variance too high) to calibrate on; the given model is kept')
     elif result.chosen.scatter_db >= result.scatter_given_db and (
             (result.chosen.track is None) == (result.given_track is None)):
         result.applied = False

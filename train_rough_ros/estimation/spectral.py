@@ -58,6 +58,7 @@ class SegmentCollector:
         self.min_speed_mps, self.keep = min_speed_mps, keep
         self.segments: List[Segment] = []
         self.count = 0                 # segments added so far (kept or not)
+        self.noise_variance_mps2_sq = 0.0   # the sensors' noise, where the caller knows it
         self.skipped = {'gap': 0, 'slow': 0, 'speed_change': 0}
         self._t = np.empty(0)
         self._y = np.empty((0, n_sensors))

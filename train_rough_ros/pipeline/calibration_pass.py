@@ -22,7 +22,7 @@ from ..io.bag import imu_topic
 from ..io.mcap_stream import coalesced
 from ..model.linear import Track
 from ..model.vehicle import Vehicle
-from .offline import rounded_rate_hz, sensor_blocks, WARM_UP_INSTANTS
+from .offline import given_variance, rounded_rate_hz, sensor_blocks, WARM_UP_INSTANTS
 
 CALIBRATION_LENGTH_M = 1000.0     # the data the offline calibration uses (from the start)
 
@@ -34,10 +34,11 @@ def collect_segments(stream, vehicle: Vehicle, params: EstimatorParams,
     topics = [imu_topic(s.name) for s in vehicle.sensors]
     front = FrontEnd(len(topics), params.stamp_tolerance_s)
     collector: Optional[SegmentCollector] = None
-    waiting = []
+    waiting, variances = [], [0.0] * len(topics)
     for batch in coalesced(stream.batches(), 4):
         for i, block in sensor_blocks(batch, topics):
             front.add_imu(i, block.stamp_ns, block.accel_z_mps2)
+            variances[i] = variances[i] or given_variance(block)
         if batch.odom is not None and len(batch.odom.stamp_ns):
             front.add_odometry(batch.odom.stamp_ns, batch.odom.distance_m,
                                batch.odom.speed_mps)
@@ -61,8 +62,12 @@ def collect_segments(stream, vehicle: Vehicle, params: EstimatorParams,
         elif len(taken.t_s):
             collector.push(taken.t_s, taken.accel_mps2, taken.odometry)
     if collector is None:
-        return SegmentCollector(len(topics), 1000.0, fit_band_hz(1000.0))
+        collector = SegmentCollector(len(topics), 1000.0, fit_band_hz(1000.0))
     collector.finish()
+    # The measurement noise as the estimator takes it: given, else the bag's, else the default.
+    known = all(v > 0 for v in variances)
+    collector.noise_variance_mps2_sq = (params.r_mps2_sq or (
+        float(np.mean(variances)) if known else params.default_r_mps2_sq))
     return collector
 
 
@@ -88,14 +93,17 @@ def calibrate_recording(stream, vehicle: Vehicle, track: Optional[Track],
     groups = list(groups_by_wheelset([s.wheelset for s in vehicle.sensors]).values())
     spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
                                     collector.window_power)
-    result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice)
+    noise_psd = 2.0 * collector.noise_variance_mps2_sq / collector.fs_hz
+    result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice,
+                       noise_psd=noise_psd)
     other = _other_track(collector, result) if result.applied else set()
     if other and len(collector.segments) - len(other) / len(groups) >= MIN_SEGMENTS:
         # A bridge, slab or soft stretch in the data distorts the fit of the line's track:
         # fit again without the windows the first fit says are on other track.
         spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
                                         collector.window_power, exclude=other)
-        result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice)
+        result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice,
+                           noise_psd=noise_psd)
         result.warnings.append(
             f'calibration: {len(other)} of {len(collector.segments) * len(groups)} wheelset '
             'windows left out: their track differs from the rest')
