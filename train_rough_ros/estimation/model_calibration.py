@@ -57,7 +57,8 @@ NOT_IDENTIFIED = 0.7       # posterior sd above this x the prior's: the data do 
 # its contact), on ballasted track the support (the contact then matters little).
 CORE_RIGID = ('contact.hertz_constant_n_per_m1p5',)
 CORE_BALLASTED = ('track.pad_stiffness_n_per_m', 'track.ballast_stiffness_n_per_m')
-STEP_GAIN = 0.95           # another value is fitted only if it lowers the scatter below this x
+STEP_STRONG = 0.8          # another value is fitted if it lowers the scatter below this x,
+STEP_GAIN = 0.95           # or below this x
 STEP_CHI2 = 20.0           # ... and the data term of J by this much (_clearly_better)
 MAX_EVALUATIONS = 60       # per start (each evaluation is one Jacobian too)
 INSEPARABLE = 0.8          # |correlation| above: the data fix only a combination
@@ -246,14 +247,16 @@ def fit_stepwise(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional
 
 
 def _clearly_better(criterion: SpectralCriterion, new: Fit, old: Fit) -> bool:
-    """Whether ``new`` lowers the scatter clearly: below ``STEP_GAIN`` x and by ``STEP_CHI2``.
+    """Whether ``new`` lowers the scatter clearly (below ``STEP_STRONG`` x, or ``STEP_GAIN``).
 
-    The second test is the drop of ``n_eff mean(e^2) / sigma_dB^2`` (the data term of ``J``):
-    a 10 % lower scatter on a well-fitted run (0.16 -> 0.14 dB, a noise fit) is a drop of ~2,
-    a bearing given x0.3 brought back a drop of ~185.
+    Below ``STEP_GAIN`` x, the data term of ``J`` (``n_eff mean(e^2) / sigma_dB^2``) must
+    also drop by ``STEP_CHI2``. Measured: a noise fit on a well-fitted run lowered the scatter 11 % (0.16 -> 0.14 dB, a
+    drop of ~2); a bearing given x0.3 on a poorly fitted one 10 % (a drop of ~185); the
+    wheelset mass given x0.9 beside it 25 % (0.19 -> 0.14 dB).
     """
     drop = criterion.n_eff * (old.scatter_db ** 2 - new.scatter_db ** 2) / DATA_SD_DB ** 2
-    return new.scatter_db < STEP_GAIN * old.scatter_db and drop > STEP_CHI2
+    ratio = new.scatter_db / old.scatter_db
+    return ratio < STEP_STRONG or (ratio < STEP_GAIN and drop > STEP_CHI2)
 
 
 def _without_unidentified(criterion, vehicle, track, fit: Fit, core) -> Fit:
