@@ -25,7 +25,10 @@ ahead (:attr:`DefectDetector.delay_m`) and only the past for the background, who
 taken in blocks on the grid (not per push), so the live node and offline processing, fed the
 same bins in whatever chunks, find the same defects with the same scores. Every defect below
 :attr:`DefectDetector.final_m` has been reported (what the section spectra wait for). Kinds:
-``squat`` (short path, a dip), ``weld`` (long path, a dip or a peak), else ``unknown``.
+``squat`` (short path, a dip), ``weld`` (long path, a dip or a peak), else ``unknown``; and
+``void``, voided sleepers, which :mod:`train_rough_ros.pipeline.support` finds
+(:mod:`train_rough_ros.estimation.voids`) and hands out in the same :class:`Defect`, with the
+sleepers counted in ``sleepers`` (0 for the other kinds).
 
 :func:`detector_params_from_dict` validates settings from a parameter file (``detector:``);
 :func:`read_defects_csv` reads ``defects.csv`` back. Scoring against a simulator's truth is
@@ -75,6 +78,7 @@ class Defect:
     score: float
     peak: bool = False
     severe: bool = False           # depth >= severe_depth_m: an error, not a warning
+    sleepers: int = 0              # a void's voided sleepers (0: not a void)
 
 
 _SLOPE = np.array([0.5, 0.0, -0.5])      # central difference (per bin)
@@ -412,27 +416,41 @@ def bridge_reach_m(params: Optional[DetectorParams] = None) -> float:
 
 
 DEFECT_COLUMNS = ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'score')
+VOID_COLUMNS = ('sleepers',)       # after DEFECT_COLUMNS: empty but for voids
 
 
 def write_defects_csv(path, defects: Sequence[Defect]) -> None:
-    """``chainage_m,rail,kind,depth_m,length_m,score`` per detection."""
+    """``chainage_m,rail,kind,depth_m,length_m,score,sleepers`` per detection.
+
+    ``sleepers``: a void's voided sleepers, empty for the other kinds.
+    """
     with open(path, 'w', encoding='utf-8') as stream:
-        stream.write(','.join(DEFECT_COLUMNS) + '\n')
+        stream.write(','.join(DEFECT_COLUMNS + VOID_COLUMNS) + '\n')
         for d in defects:
+            sleepers = d.sleepers if d.kind == 'void' else ''
             stream.write(f'{d.chainage_m:.3f},{d.rail},{d.kind},{d.depth_m:.4e},'
-                         f'{d.length_m:.3f},{d.score:.3f}\n')
+                         f'{d.length_m:.3f},{d.score:.3f},{sleepers}\n')
 
 
 def read_defects_csv(path, severe_depth_m: float = DetectorParams.severe_depth_m) -> List[Defect]:
     """Read a ``defects.csv`` written by :func:`write_defects_csv` back into detections.
 
-    ``peak`` is not in the file (False); ``severe`` is ``depth_m >= severe_depth_m``.
+    ``peak`` is not in the file (False); ``severe`` is ``depth_m >= severe_depth_m``;
+    ``sleepers`` 0 where empty or absent (a file written before voids were found).
     """
     numbers = ('chainage_m', 'depth_m', 'length_m', 'score')
     return [Defect(chainage_m=row['chainage_m'], rail=row['rail'], kind=row['kind'],
                    depth_m=row['depth_m'], length_m=row['length_m'], score=row['score'],
-                   severe=row['depth_m'] >= severe_depth_m)
+                   severe=row['depth_m'] >= severe_depth_m, sleepers=_sleepers(row, path))
             for row in read_rows(path, required=DEFECT_COLUMNS, numeric=numbers)]
+
+
+def _sleepers(row, path) -> int:
+    """Return a row's ``sleepers`` (0 where empty or absent); a bad cell is a ``UserError``."""
+    text = row.get('sleepers') or ''
+    if text.isdigit() or not text:
+        return int(text or 0)
+    fail(str(path), 'sleepers', f'expected a whole number of sleepers, got {text!r}')
 
 
 def _check_lengths(value, source: str, key: str) -> Tuple[float, ...]:

@@ -88,6 +88,8 @@ class RunOutputs:
         self._detecting = []
 
     def _found(self, defects) -> None:
+        # The voids found, and the welds/squats not within one (pipeline/support.py).
+        defects = self.sleepers.screen(defects)
         self.defects += defects
         self.overview.push_defects(defects)
 

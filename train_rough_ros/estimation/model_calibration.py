@@ -250,9 +250,9 @@ def _clearly_better(criterion: SpectralCriterion, new: Fit, old: Fit) -> bool:
     """Whether ``new`` lowers the scatter clearly (below ``STEP_STRONG`` x, or ``STEP_GAIN``).
 
     Below ``STEP_GAIN`` x, the data term of ``J`` (``n_eff mean(e^2) / sigma_dB^2``) must
-    also drop by ``STEP_CHI2``. Measured: a noise fit on a well-fitted run lowered the scatter 11 % (0.16 -> 0.14 dB, a
-    drop of ~2); a bearing given x0.3 on a poorly fitted one 10 % (a drop of ~185); the
-    wheelset mass given x0.9 beside it 25 % (0.19 -> 0.14 dB).
+    also drop by ``STEP_CHI2``. Measured: a noise fit on a well-fitted run lowered the
+    scatter 11 % (0.16 -> 0.14 dB, a drop of ~2); a bearing given x0.3 on a poorly fitted
+    one 10 % (a drop of ~185); the wheelset mass given x0.9 beside it 25 % (0.19 -> 0.14 dB).
     """
     drop = criterion.n_eff * (old.scatter_db ** 2 - new.scatter_db ** 2) / DATA_SD_DB ** 2
     ratio = new.scatter_db / old.scatter_db

@@ -3,7 +3,8 @@
 Apart from the product path (``process`` estimates and writes; this reads what it wrote):
 ``roughness.csv``, ``defects.csv`` and ``summary.json`` (band, sampling rate, top speed) of
 ``OUT_DIR`` and ``truth/contact_roughness.csv`` and ``truth/defects.csv`` of the bag. It adds
-``accuracy`` and ``defect_accuracy`` to ``summary.json`` and, if asked, draws
+``accuracy`` and ``defect_accuracy`` (and, with a ``truth/track.csv``, ``support_accuracy``:
+:mod:`.support_accuracy`) to ``summary.json`` and, if asked, draws
 ``roughness.png`` again with the truth beside the estimate. ``process`` runs it when the bag
 has a ``truth/``; ``train-rough evaluate OUT_DIR BAG_DIR`` runs it on its own.
 """
@@ -20,7 +21,9 @@ from ..errors import UserError
 from ..estimation.binning import bandpass_taps
 from ..io.csvio import RAILS
 from .accuracy import band_limited_truth, compare, load_profile_csv, weld_separability
-from .defect_accuracy import defect_scores, read_truth_defects
+from .defect_accuracy import (defect_scores, format_void_scores, read_truth_defects,
+                              read_truth_voids)
+from .support_accuracy import format_support_accuracy, support_accuracy
 
 TRUTH_FILES = ('contact_roughness.csv', 'defects.csv')
 
@@ -78,8 +81,14 @@ def evaluate_outputs(out_dir, truth_dir, figure: bool = False) -> Dict:
         'defect_accuracy': defect_scores(
             detections, true_defects, float(x[-1] - x[0]),
             min_squat_length_m=2 * speed_mps / summary['sampling_rate_hz'] if speed_mps else 0.0,
-            weld_separability=weld_separability(truth, welds, shortest, longest)),
+            weld_separability=weld_separability(truth, welds, shortest, longest),
+            voids=read_truth_voids(truth_dir / 'scenario.yaml'),
+            rails=summary.get('rails', RAILS)),
     }
+    # The sleeper line per section against the truth's track (a bag with truth/track.csv).
+    support = support_accuracy(out_dir, truth_dir, summary, (float(x[0]), float(x[-1])))
+    if support is not None:
+        result['support_accuracy'] = support
     zones = summary.get('track_changes')
     if zones:
         # Where the track differs from the calibrated model (flagged): judged without it too.
@@ -118,12 +127,14 @@ def format_evaluation(result: Dict) -> List[str]:
                      f"({acc['correlation_outside_defects']:.3f} outside defects), "
                      f"1/3-octave levels within {acc['max_abs_level_error_db']:.1f} dB "
                      f"({len(acc['bands_m'])} bands)")
+    lines += format_support_accuracy(result.get('support_accuracy'))
     d = result.get('defect_accuracy')
     if d is None:
         return lines
     lines.append(f"defects vs truth: {d['matched']}/{d['true_defects']} found, "
                  f"{d['false_alarms']} false alarms, mean location error "
                  f"{(d['mean_location_error_m'] or 0) * 100:.1f} cm")
+    lines += format_void_scores(d.get('voids'))
     for m in d['missed']:
         why = (f", separability {m['separability']:.1f} (< {d['min_weld_separability']:g}: "
                'within the rail\'s own roughness)' if 'separability' in m

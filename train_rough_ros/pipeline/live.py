@@ -351,6 +351,7 @@ class LiveEstimator:
             defects, sections = self.consumers.finish()
             out['defects'] += defects
             out['sections'] += sections
+        out['defects'] = self.support.screen(out['defects'])    # + voids, - welds within them
         self.health.defects += len(out['defects'])
         if any(len(b.chainage_m) for b in bins.values()) and len(taken.t_s):
             # The last instant processed completed the newest bins; it was complete when

@@ -79,10 +79,11 @@ def defect_array(stamp, defect, level: int) -> DiagnosticArray:
     """One detected defect as a DiagnosticArray with one status (``defect/<rail>``)."""
     array = DiagnosticArray()
     array.header.stamp = stamp
-    array.status = [status(f'defect/{defect.rail}', level,
-                           f'{defect.kind} at {defect.chainage_m:.2f} m, depth '
-                           f'{defect.depth_m * 1e3:.2f} mm',
-                           {'chainage_m': defect.chainage_m, 'rail': defect.rail,
-                            'kind': defect.kind, 'depth_m': defect.depth_m,
-                            'length_m': defect.length_m, 'score': defect.score})]
+    values = {'chainage_m': defect.chainage_m, 'rail': defect.rail, 'kind': defect.kind,
+              'depth_m': defect.depth_m, 'length_m': defect.length_m, 'score': defect.score}
+    what = f'{defect.kind} at {defect.chainage_m:.2f} m, depth {defect.depth_m * 1e3:.2f} mm'
+    if defect.kind == 'void':          # voided sleepers: how many
+        values['sleepers'] = defect.sleepers
+        what += f', {defect.sleepers} sleeper(s)'
+    array.status = [status(f'defect/{defect.rail}', level, what, values)]
     return array
