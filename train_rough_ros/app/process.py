@@ -134,7 +134,7 @@ def _calibrated(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, tmp: P
     if params.calibration == 'off':
         return vehicle, params, None
     if params.calibration != 'auto':
-        from ..pipeline.live import calibration_file_model
+        from ..pipeline.live_calibration import calibration_file_model
         vehicle, params, record = calibration_file_model(vehicle, params)
         return vehicle, params, {'mode': 'file', 'file': params.calibration,
                                  'track_file': params.calibration, **record}
