@@ -50,7 +50,6 @@ import datetime
 import hashlib
 import io
 import json
-import os
 from pathlib import Path
 import shutil
 import subprocess
@@ -58,6 +57,8 @@ import sys
 import time
 import traceback
 from typing import Dict, List, Optional, Tuple
+
+from bench_common import code_state, command_line, machine as machine_text, write_document
 
 from train_rough_ros.app.process import process_bag
 from train_rough_ros.estimation.params import params_from_dict
@@ -488,7 +489,7 @@ def document(results: Dict[str, List[Dict]], timing: Optional[Dict], command: st
              code: str) -> str:
     """Return the markdown file: command, date, machine, table, failures, timings."""
     rows = [table_row(run, r) for run, records in results.items() for r in records]
-    machine = f"a machine with nproc = {_nproc()} ({os.uname().machine})"
+    machine = machine_text()
     process_s = [r['total_s'] for r in results.get('rigid8', [])
                  if r.get('case') == 'exact' and 'error' not in r]
     lines = ['# Self-calibration: the filter given wrong files, before -> after (issue #12)', '',
@@ -508,27 +509,6 @@ def document(results: Dict[str, List[Dict]], timing: Optional[Dict], command: st
         lines += [f'- `process --calibrate` on rigid8 (the default bag, exact files): '
                   f'{process_s[0]:.1f} s in all (summary.json total_s)']
     return '\n'.join(lines) + '\n'
-
-
-def _code_state() -> str:
-    """Return the commit and whether the package had uncommitted changes (read-only git)."""
-    def git(*args):
-        return subprocess.run(['git', *args], cwd=ROOT, capture_output=True,
-                              text=True).stdout.strip()
-    try:
-        head = git('rev-parse', '--short', 'HEAD')
-        dirty = git('status', '--porcelain', '--', 'train_rough_ros').splitlines()
-    except OSError:
-        return 'an unknown commit'
-    return f'{head or "?"}' + (f' with {len(dirty)} uncommitted file(s) in train_rough_ros/'
-                               if dirty else '')
-
-
-def _nproc() -> str:
-    try:
-        return subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()
-    except OSError:
-        return '?'
 
 
 def parse_args(argv=None):
@@ -570,18 +550,15 @@ def main(argv=None) -> int:
     full = not (args.quick or args.only or args.cases)
     doc = Path(args.doc) if args.doc else (DOC if full else work / 'calibration_results.md')
     t0 = time.perf_counter()
-    code = _code_state()            # the code the processes import (now, at their start)
+    code = code_state()            # the code the processes import (now, at their start)
     results = {run: bench_run(work, run, cases) for run in runs}
     (work / 'results.json').write_text(json.dumps(results, indent=1, default=str))
     timing = None if args.no_timing or 'rigid8' not in runs else time_calibrate(work)
-    command = 'python scripts/bench_calibration.py' + ''.join(
-        f' {a}' for a in (argv if argv is not None else sys.argv[1:]))
-    if _code_state() != code:
-        code += f' (at the end: {_code_state()}; the modules were imported at the start)'
+    command = command_line('bench_calibration.py', argv)
+    if code_state() != code:
+        code += f' (at the end: {code_state()}; the modules were imported at the start)'
     text = document(results, timing, command, code)
-    doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(text, encoding='utf-8')
-    print(text)
+    write_document(doc, text)
     say(f'wrote {doc} in {time.perf_counter() - t0:.0f} s')
     return 0
 

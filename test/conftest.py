@@ -62,3 +62,26 @@ def runs(tmp_path_factory):
             cache[key] = (bag, result.vehicle)
         return cache[key]
     return get
+
+
+STIFF_ZONE_M = (250.0, 300.0)
+
+
+@pytest.fixture(scope='session')
+def stiff_zone_calibrated(runs, tmp_path_factory):
+    """Process a 450 m ballasted line with a 50 m stiff zone with ``calibration: auto``.
+
+    The zone: pad x3, ballast x4 at ``STIFF_ZONE_M``. Returns ``(bag, vehicle, summary,
+    out_dir)``.
+    """
+    from train_rough_ros.app.process import process_bag
+    from train_rough_ros.estimation.params import params_from_dict
+    from train_rough_ros.sim.track_line import TrackVariation, Zone
+    variation = TrackVariation(zones=(Zone(*STIFF_ZONE_M, pad_factor=3.0, ballast_factor=4.0,
+                                           transition_m=5.0),))
+    bag, vehicle = runs('no_defects', length_m=450.0, track=mdl.Track(),
+                        track_variation=variation)
+    out = tmp_path_factory.mktemp('stiff_zone') / 'out'
+    summary = process_bag(bag, vehicle, out, params_from_dict({'calibration': 'auto'}),
+                          figure=False)
+    return bag, vehicle, summary, out

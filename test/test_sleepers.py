@@ -7,9 +7,10 @@ whose amplitude and phase wander slowly along the line.
 import numpy as np
 import pytest
 
+from synthetic import BIN_M, broadband_profile, SHORTEST_M
 from train_rough_ros.analysis.spectra import band_edges_m, section_bands_m
 from train_rough_ros.analysis.spectra import third_octave_levels_db
-from train_rough_ros.estimation.binning import apply_bandpass, bandpass_taps, Bins
+from train_rough_ros.estimation.binning import Bins
 from train_rough_ros.estimation.sleepers import (
     band_loss_fraction, CLIP_MARGIN_M, CONTRAST_MIN, DEFAULT_WINDOW_M, detect_spacing,
     EMIT_M, LineBins,
@@ -17,21 +18,12 @@ from train_rough_ros.estimation.sleepers import (
     static_deflection_m)
 from train_rough_ros.model.linear import Track
 
-BIN_M, SHORTEST_M, LONGEST_M = 0.01, 0.0625, 3.0
-START_M = 10.79                 # a run's first bin is not on a section boundary
 LINE_RMS_M = 80e-6              # the fundamental, ~17 dB above the 63 cm band's roughness
 
 
 def roughness(length_m, seed, rms_m=15e-6):
     """A broadband profile on the bin grid, band-passed like the binner's bins."""
-    n = int(round(length_m / BIN_M))
-    rng = np.random.default_rng(seed)
-    k = np.fft.rfftfreq(n, BIN_M)
-    amplitude = np.where(k > 0, np.maximum(k, 0.2) ** -1.5, 0.0)
-    spectrum = amplitude * (rng.standard_normal(len(k)) + 1j * rng.standard_normal(len(k)))
-    profile = apply_bandpass(np.fft.irfft(spectrum, n), bandpass_taps(BIN_M, LONGEST_M,
-                                                                      SHORTEST_M))
-    return START_M + BIN_M * np.arange(n), profile * rms_m / profile.std()
+    return broadband_profile(length_m, seed, rms_m)
 
 
 def sleeper_line(x, spacing_m, seed=0, rms_m=LINE_RMS_M):

@@ -8,10 +8,7 @@ from train_rough_ros.app.process import process_bag
 from train_rough_ros.estimation.params import params_from_dict
 from train_rough_ros.estimation.track_change import (CELL_M, flagged_zones, SupportProfile,
                                                      SUPPORT_FACTORS)
-from train_rough_ros.model.linear import Track
-from train_rough_ros.sim.track_line import TrackVariation, Zone
-
-ZONE_M = (250.0, 300.0)
+from conftest import STIFF_ZONE_M
 
 
 def _profile(factors, evidence):
@@ -34,21 +31,16 @@ def test_zones_merge_flagged_cells_and_drop_lone_ones():
 
 
 @pytest.mark.slow
-def test_a_stiff_zone_is_found_and_flagged(runs, tmp_path):
+def test_a_stiff_zone_is_found_and_flagged(stiff_zone_calibrated):
     """A 50 m stiff zone (pad x3, ballast x4) on a ballasted line: found within 10 m."""
-    variation = TrackVariation(zones=(Zone(*ZONE_M, pad_factor=3.0, ballast_factor=4.0,
-                                           transition_m=5.0),))
-    bag, vehicle = runs('no_defects', length_m=450.0, track=Track(),
-                        track_variation=variation)
-    summary = process_bag(bag, vehicle, tmp_path / 'out', params_from_dict(
-        {'calibration': 'auto'}), figure=False)
+    _, _, summary, out = stiff_zone_calibrated
     zones = summary['track_changes']
     stiff = [z for z in zones if z['support_factor'] > 1.6]
     assert len(stiff) == 1, zones
-    assert abs(stiff[0]['from_m'] - ZONE_M[0]) <= 10.0
-    assert abs(stiff[0]['to_m'] - ZONE_M[1]) <= 10.0
+    assert abs(stiff[0]['from_m'] - STIFF_ZONE_M[0]) <= 10.0
+    assert abs(stiff[0]['to_m'] - STIFF_ZONE_M[1]) <= 10.0
     assert any('differs from the calibrated model' in w for w in summary['warnings'])
-    with open(tmp_path / 'out' / 'sections.csv', encoding='utf-8') as stream:
+    with open(out / 'sections.csv', encoding='utf-8') as stream:
         rows = list(csv.DictReader(stream))
     flagged = {float(r['section_start_m']) for r in rows if r['track_flag'] == '1'}
     assert 200.0 in flagged and 300.0 in flagged and 0.0 not in flagged

@@ -1,28 +1,20 @@
 """Live: the track watch flags a stiff zone from a calibration file, as offline does."""
 import pytest
 
-from train_rough_ros.app.process import process_bag
+from conftest import STIFF_ZONE_M
+
 from train_rough_ros.estimation.params import params_from_dict
 from train_rough_ros.io.bag import imu_topic
 from train_rough_ros.io.mcap_stream import BagStream
-from train_rough_ros.model.linear import Track
 from train_rough_ros.pipeline.offline import given_variance, sensor_blocks
 from train_rough_ros.pipeline.live import LiveEstimator
-from train_rough_ros.sim.track_line import TrackVariation, Zone
-
-ZONE_M = (250.0, 300.0)
 
 
 @pytest.mark.slow
-def test_the_node_pipeline_warns_of_a_stiff_zone(runs, tmp_path):
+def test_the_node_pipeline_warns_of_a_stiff_zone(stiff_zone_calibrated):
     """Calibrated offline, then run live with the file: the zone shows in the status."""
-    variation = TrackVariation(zones=(Zone(*ZONE_M, pad_factor=3.0, ballast_factor=4.0,
-                                           transition_m=5.0),))
-    bag, vehicle = runs('no_defects', length_m=450.0, track=Track(),
-                        track_variation=variation)
-    process_bag(bag, vehicle, tmp_path / 'out', params_from_dict({'calibration': 'auto'}),
-                figure=False)
-    params = params_from_dict({'calibration': str(tmp_path / 'out' / 'calibration.yaml')})
+    bag, vehicle, _, out = stiff_zone_calibrated
+    params = params_from_dict({'calibration': str(out / 'calibration.yaml')})
     live = LiveEstimator(vehicle, params, 1000.0, max_speed_mps=20.0)
     topics = [imu_topic(s.name) for s in vehicle.sensors]
     for batch in BagStream(bag).batches():
@@ -37,4 +29,4 @@ def test_the_node_pipeline_warns_of_a_stiff_zone(runs, tmp_path):
     assert not ok and 'differs from the calibrated model' in message
     zones = values['track differs from the calibrated model (last km)']
     start = float(zones.split('-')[0])
-    assert abs(start - ZONE_M[0]) <= 10.0, zones
+    assert abs(start - STIFF_ZONE_M[0]) <= 10.0, zones

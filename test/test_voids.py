@@ -22,6 +22,7 @@ from train_rough_ros.sim.rails import Defect as TrueDefect
 from train_rough_ros.sim.track_line import TrackVariation, Void, void_factor, void_span_m
 
 from conftest import ROOT
+from synthetic import broadband_profile
 
 BIN_M, SHORTEST_M, LONGEST_M = 0.01, 0.0625, 3.0
 TAPS = bandpass_taps(BIN_M, LONGEST_M, SHORTEST_M)
@@ -31,14 +32,8 @@ VOIDS = (Void(120.0, 1, 0.0), Void(200.0, 2, 0.0), Void(300.0, 3, 0.0))
 
 
 def roughness(length_m, seed, rms_m=80e-6):
-    """A broadband profile on the bin grid (amplitude spectrum ~ k^-1.5), band-passed."""
-    n = int(round(length_m / BIN_M))
-    rng = np.random.default_rng(seed)
-    k = np.fft.rfftfreq(n, BIN_M)
-    amplitude = np.where(k > 0, np.maximum(k, 0.2) ** -1.5, 0.0)
-    spectrum = amplitude * (rng.standard_normal(len(k)) + 1j * rng.standard_normal(len(k)))
-    profile = apply_bandpass(np.fft.irfft(spectrum, n), TAPS)
-    return START_M + BIN_M * np.arange(n), profile * rms_m / profile.std()
+    """A broadband profile on the bin grid, band-passed like the binner's bins."""
+    return broadband_profile(length_m, seed, rms_m)
 
 
 def line(x, rms_m=80e-6, spacing_m=SPACING_M):

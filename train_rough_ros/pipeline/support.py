@@ -187,4 +187,4 @@ class SupportStage:
                 'void_delay_m': round(any_voids.delay_m, 3) if any_voids else 0.0,
                 'spacing_m': {rail: (round(s, 5) if s else None)
                               for rail, s in self.spacings_m().items()},
-                'sections_with_line': sum(np.isfinite(r.line_um) for r in self.rows)}
+                'sections_with_line': int(sum(np.isfinite(r.line_um) for r in self.rows))}
