@@ -117,7 +117,8 @@ def test_sections_csv(tmp_path):
     write_sections_csv(tmp_path / 'sections.csv', rails)
     lines = (tmp_path / 'sections.csv').read_text().splitlines()
     assert lines[0].startswith('section_start_m,rail,L_1m_db,L_80cm_db')
-    assert lines[0].endswith(',L_8cm_db,max_excess_db')
+    assert lines[0].endswith(',L_8cm_db,max_excess_db,sleeper_spacing_m,sleeper_line_um,'
+                             'sleeper_line_all_um,support_variation')
     assert len(lines) == 1 + 2 * 5
     assert lines[1].startswith('0.0,left,') and lines[6].startswith('0.0,right,')
-    assert lines[2].count(',') == len(BANDS) + 2
+    assert lines[2].count(',') == len(BANDS) + 2 + 4       # + the 4 sleeper columns

@@ -111,7 +111,7 @@ class LiveEstimator:
         # Sleeper passing out of the bins before the detectors and the topics (as offline).
         self.support = SupportStage.for_model(
             sorted(self.estimator.rails), self.params.bin_m, self.estimator.shortest_m,
-            self.estimator.linear_model, load_track(self.params.track), keep=False)
+            self.estimator.linear_model, load_track(self.params.track), keep=False, hold=False)
 
     @property
     def levels(self) -> Dict[str, LevelMonitor]:

@@ -58,15 +58,17 @@ class SupportStage:
 
     ``deflection_m``: the wheel's static sinking on the filter's track, ``P0 (1/k_pad +
     1/k_ballast)`` (None on a rigid model: no stiffness variation is given); ``hold``: the
-    bins of a run's first section wait for its decision (offline; live too, once).
+    bins of a run's first section wait for its decision (offline); live they pass at once
+    (``hold=False``: a line found in the first section is removed from its end on), as a
+    burst of a section's bins would overflow the topics' queues.
     """
 
     def __init__(self, rails: Sequence[str], bin_m: float, shortest_m: float,
                  section_m: float = 100.0, deflection_m: Optional[float] = None,
                  keep: bool = True, window_m: float = DEFAULT_WINDOW_M,
-                 void_params: Optional[VoidParams] = None):
+                 void_params: Optional[VoidParams] = None, hold: bool = True):
         self.lines = {rail: SleeperLine(bin_m, shortest_m, window_m=window_m,
-                                        section_m=section_m) for rail in rails}
+                                        section_m=section_m, hold=hold) for rail in rails}
         self.voids = {rail: VoidDetector(bin_m, void_params) for rail in rails}
         self.deflection_m, self.keep = deflection_m, keep
         self.rows: List[SupportRow] = []
