@@ -223,7 +223,7 @@ class CalibrationResult:
 
 
 def fit_stepwise(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional[mdl.Track],
-                 items: Sequence[Adjustable]) -> Fit:
+                 items: Sequence[Adjustable], given: bool = False) -> Fit:
     """Fit the core values, then add one at a time those that lower the scatter clearly.
 
     A value joins only if its best fit lowers the scatter clearly (:func:`_clearly_better`):
@@ -231,10 +231,17 @@ def fit_stepwise(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional
     one (the bearing's mode above the band, the mass against the pads)
     would otherwise follow the noise and tilt the estimate's top bands (measured: the bearing
     fitted to 0.57x on a ballasted line, -3 dB at 8 cm, where the given value was right).
+    With ``given`` (the model given is of this track type) even the core values move only if
+    their fit beats the given model clearly: a right model stays as it is (measured: on the
+    exact files the contact came out 2 % softer, a 0.33 dB change of the 10 cm band).
     """
     core = CORE_BALLASTED if track is not None else CORE_RIGID
     current = fit_model(criterion, vehicle, track, [it for it in items if it.name in core])
     rest = [it for it in items if it.name not in core]
+    if given:
+        unchanged = _given_fit(criterion, vehicle, track)
+        if not _clearly_better(criterion, current, unchanged):
+            current, rest = unchanged, list(items)
     while rest:
         trials = [fit_model(criterion, vehicle, track, current.items + (it,), start=current)
                   for it in rest]
@@ -244,6 +251,13 @@ def fit_stepwise(criterion: SpectralCriterion, vehicle: Vehicle, track: Optional
         current = best
         rest = [it for it in rest if it not in best.items]
     return _without_unidentified(criterion, vehicle, track, current, core)
+
+
+def _given_fit(criterion: SpectralCriterion, vehicle: Vehicle,
+               track: Optional[mdl.Track]) -> Fit:
+    """Return the given model as a fit of no values."""
+    return Fit('rigid' if track is None else 'ballasted', vehicle, track, (), np.zeros(0),
+               np.zeros(0), np.zeros((0, 0)), criterion.scatter_db(vehicle, track))
 
 
 def _clearly_better(criterion: SpectralCriterion, new: Fit, old: Fit) -> bool:
@@ -365,10 +379,11 @@ def calibrate(spectra: Sequence[CrossSpectra], f_hz: np.ndarray, vehicle: Vehicl
     scatter_given = criterion.scatter_db(vehicle, track)
     fits = {}
     if track_choice in ('auto', 'rigid'):
-        fits['rigid'] = fit_stepwise(criterion, vehicle, None, VEHICLE_VALUES)
+        fits['rigid'] = fit_stepwise(criterion, vehicle, None, VEHICLE_VALUES,
+                                     given=track is None)
     if track_choice in ('auto', 'ballasted'):
         fits['ballasted'] = fit_stepwise(criterion, vehicle, track or mdl.Track(),
-                                         VEHICLE_VALUES + TRACK_VALUES)
+                                         VEHICLE_VALUES + TRACK_VALUES, given=track is not None)
     chosen = _choose(fits)
     other = next((f for k, f in fits.items() if f is not chosen), None)
     speeds = [cs.speed_mps for cs in spectra]
@@ -412,4 +427,5 @@ def _guard(result: CalibrationResult) -> None:
             (result.chosen.track is None) == (result.given_track is None)):
         result.applied = False
         result.warnings.append(
-            'calibration: no model fits the spectra better than the given one: it is kept')
+            'calibration: no model fits the spectra clearly better than the given one: it is '
+            'kept')
