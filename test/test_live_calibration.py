@@ -21,7 +21,7 @@ from train_rough_ros.io.bag import imu_topic, read_bag
 from train_rough_ros.model.adjustable import adjusted
 from train_rough_ros.model.linear import Track
 from train_rough_ros.model.vehicle import vehicle_to_dict
-from train_rough_ros.pipeline import live as live_module
+from train_rough_ros.pipeline import live_calibration as live_module
 from train_rough_ros.pipeline.live import AutoSettings, LiveEstimator
 from train_rough_ros.sim.scenario import load_scenario
 
