@@ -6,8 +6,8 @@ import pytest
 
 from train_rough_ros.app.process import process_bag
 from train_rough_ros.estimation.params import params_from_dict
-from train_rough_ros.estimation.track_change import (CELL_M, flagged_zones, SupportProfile,
-                                                     SUPPORT_FACTORS)
+from train_rough_ros.estimation.track_change import (CELL_M, EXIT_MARGIN_M, flagged_zones,
+                                                     SupportProfile, SUPPORT_FACTORS)
 from conftest import STIFF_ZONE_M
 
 
@@ -24,7 +24,7 @@ def test_zones_merge_flagged_cells_and_drop_lone_ones():
     for i in (10, 11, 12, 14, 15, 30):
         factors[i], evidence[i] = 2.8, 4.0
     zones = flagged_zones(_profile(factors, evidence))
-    assert zones == [{'from_m': 50.0, 'to_m': 80.0, 'support_factor': 2.8}]
+    assert zones == [{'from_m': 50.0, 'to_m': 80.0 + EXIT_MARGIN_M, 'support_factor': 2.8}]
     weak = flagged_zones(_profile(factors, [1.5] * 40))       # no evidence: nothing
     assert weak == []
     assert 1.0 in SUPPORT_FACTORS

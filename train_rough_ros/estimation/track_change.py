@@ -14,7 +14,8 @@ reference_cubics`), the local level taken out:
 A window is placed at its wheelset's chainage; :func:`support_profile` sums the ``J`` of
 the windows in each ``CELL_M`` of track, and a cell whose best candidate is not the
 calibrated model by a clear margin (``EVIDENCE``) and a factor beyond ``FLAG_FACTOR`` is
-flagged; flagged cells closer than ``MERGE_M`` form one zone (:func:`flagged_zones`).
+flagged; flagged cells closer than ``MERGE_M`` form one zone (:func:`flagged_zones`),
+which reaches ``EXIT_MARGIN_M`` past its last cell (the filter's settling after it).
 Narrow lines (sleeper passing) are left out as in the calibration.
 """
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ EVIDENCE = 2.0                 # J(calibrated) over J(best) above this: the trac
 FLAG_FACTOR = 1.6              # ... and the best support this far from the calibrated
 MERGE_M = 15.0                 # flagged cells closer than this: one zone
 MIN_ZONE_M = 10.0              # shorter flagged stretches are not reported
+EXIT_MARGIN_M = 5.0            # a zone reaches this far past its last flagged cell
 
 
 @dataclass
@@ -213,6 +215,10 @@ def flagged_zones(profile: SupportProfile) -> List[Dict]:
     for members in zones:
         start, end = profile.cell_m[members[0]], profile.cell_m[members[-1]] + CELL_M
         if end - start >= MIN_ZONE_M:
+            # The filter, wrong about the track there, settles over metres after it: the
+            # zone reaches on past its last flagged cell (measured: at 30 m/s the residual
+            # sleeper line stood 5 m past the last one, 24-31 um against 3-6 um of rail).
+            end += EXIT_MARGIN_M
             out.append({'from_m': float(start), 'to_m': float(end),
                         'support_factor': float(np.median(profile.best_factor[members]))})
     return out
