@@ -113,6 +113,11 @@ def test_outputs_arrive_over_dds(dds_run):
     assert final.level == DiagnosticStatus.OK and values['track'] == 'rigid'
     assert 'left rail: worst band above ISO 3095, recent sections (dB)' in values
     assert summary['defects_found'] >= 2
+    # The support status: on this rigid track no sleeper line, and it says so.
+    support = [s for s in got['diagnostics'][-1].status if s.name == 'roughness_node: support'][0]
+    values = {kv.key: kv.value for kv in support.values}
+    assert support.message == 'no sleeper line'
+    assert values['left rail: sleeper spacing (m)'] == 'none'
 
 
 def test_every_sample_arrives_and_none_is_lost(dds_run):

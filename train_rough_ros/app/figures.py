@@ -279,3 +279,32 @@ def sections_figure(sections: Sequence, path) -> Path:
             axes[-1].set_xlabel('chainage (m)')
         fig.savefig(path, **_PNG)
     return Path(path)
+
+
+def support_figure(rows: Sequence, path) -> Path:
+    """Draw the track's support along the line: each section's sleeper line and spacing.
+
+    ``rows``: :class:`~train_rough_ros.pipeline.support.SupportRow` (one per section and
+    rail): the line's rms (equivalent rail displacement, um) as steps per section, the
+    sleeper spacing found on a second axis; a jump of the line is where the support changes.
+    """
+    with rc_context(_STYLE):
+        fig = _new_figure(WIDTH_IN, 3.6)
+        ax = fig.add_subplot(1, 1, 1)
+        spacing_ax = ax.twinx()
+        for rail in sorted({r.rail for r in rows}):
+            mine = sorted((r for r in rows if r.rail == rail), key=lambda r: r.start_m)
+            x = [r.start_m for r in mine]
+            ax.step(x, [r.line_um for r in mine], where='post', color=COLOURS.get(rail, 'C2'),
+                    label=f'{rail} rail: sleeper line (um rms)')
+            spacing_ax.plot(x, [r.spacing_m for r in mine], 'o', ms=3, mfc='none',
+                            color=COLOURS.get(rail, 'C2'))
+        ax.set_xlabel('section start (m)')
+        ax.set_ylabel('sleeper line, fundamental (um rms)')
+        spacing_ax.set_ylabel('sleeper spacing found (m), circles')
+        ax.set_title('track support: the sleeper-passing line per section (taken out of the '
+                     'roughness)', fontsize=10)
+        ax.legend(loc='upper left')
+        fig.subplots_adjust(left=0.06, right=0.94, top=0.88, bottom=0.16)
+        fig.savefig(path, **_PNG)
+    return Path(path)

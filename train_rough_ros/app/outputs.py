@@ -128,9 +128,11 @@ class RunOutputs:
 
     def draw(self, out_dir: Path, summary: Dict, roughness: bool = True) -> None:
         """Draw ``roughness.png`` (overview, zooms, spectrum; unless told not) and sections."""
-        from .figures import roughness_figure, sections_figure
+        from .figures import roughness_figure, sections_figure, support_figure
         sections = list(self.consumers.sections.values())
         if roughness:
             roughness_figure(self.overview, self.defects, summary, out_dir / 'roughness.png',
                              sections=sections)
         sections_figure(sections, out_dir / 'sections.png')
+        if any(np.isfinite(row.line_um) for row in self.sleepers.rows):
+            support_figure(self.sleepers.rows, out_dir / 'support.png')

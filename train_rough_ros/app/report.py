@@ -81,6 +81,9 @@ def _defects_part(out_dir: Path, summary) -> str:
 def _sections_part(out_dir: Path) -> str:
     part = ('<h2>Section spectra (EN 15610 style)</h2>' +
             _image(out_dir / 'sections.png', 'section spectra heat map'))
+    if (out_dir / 'support.png').is_file():
+        part += ('<h3>Track support (sleeper passing, taken out of the roughness)</h3>' +
+                 _image(out_dir / 'support.png', 'sleeper line per section'))
     path = out_dir / 'sections.csv'
     rows = read_rows(path) if path.is_file() else []
     if rows:

@@ -72,6 +72,7 @@ class SupportStage:
         self.voids = {rail: VoidDetector(bin_m, void_params) for rail in rails}
         self.deflection_m, self.keep = deflection_m, keep
         self.rows: List[SupportRow] = []
+        self.latest: Dict[str, SupportRow] = {}     # each rail's last completed section
         self.voids_found = 0
         self._new_voids: List[Defect] = []          # found, not handed out yet
         self._held: List[Defect] = []               # detections waiting for the voids' decision
@@ -165,9 +166,25 @@ class SupportStage:
         rows = []
         for rail, line in self.lines.items():
             rows += [self._row(rail, s) for s in line.take_sections()]
+        self.latest.update({row.rail: row for row in rows})
         if self.keep:
             self.rows += rows
         return rows
+
+    def status_values(self) -> Dict[str, str]:
+        """Each rail's last section's support condition, for ``/diagnostics``."""
+        values = {'delay (m)': f'{next(iter(self.lines.values())).delay_m:.1f}'
+                  if self.lines else '', 'voids found': str(self.voids_found)}
+        for rail, line in self.lines.items():
+            spacing = line.spacing_m
+            values[f'{rail} rail: sleeper spacing (m)'] = f'{spacing:.4f}' if spacing else 'none'
+            row = self.latest.get(rail)
+            if row is not None and np.isfinite(row.line_um):
+                values[f'{rail} rail: last section (m)'] = f'{row.start_m:.0f}'
+                values[f'{rail} rail: sleeper line (um rms)'] = f'{row.line_um:.1f}'
+                if np.isfinite(row.stiffness_variation):
+                    values[f'{rail} rail: support variation'] = f'{row.stiffness_variation:.3f}'
+        return values
 
     def _row(self, rail: str, section: SupportSection) -> SupportRow:
         eps = (float(relative_stiffness_variation(section.fundamental_m, self.deflection_m))

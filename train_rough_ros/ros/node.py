@@ -309,7 +309,8 @@ class RoughnessNode:
         array = DiagnosticArray()
         array.header.stamp = self.node.get_clock().now().to_msg()
         array.status = (self._input_statuses(rates) + [self._odometry_status(odom_rate, silent),
-                        self._filter_status(stopped, implausible), self._calibration_status()])
+                        self._filter_status(stopped, implausible), self._calibration_status(),
+                        self._support_status()])
         self.pub_diag.publish(array)
         self._log_events(silent, stopped, implausible)
         for line in self.live.calibration_events():
@@ -370,6 +371,16 @@ class RoughnessNode:
         ok, message, values = self.live.calibration_status()
         return status(f'{NODE_NAME}: calibration',
                       DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message, values)
+
+    def _support_status(self):
+        """Report the track's support: sleeper spacing and line per rail, voids found."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import status
+        stage = self.live.support
+        found = any(line.spacing_m for line in stage.lines.values())
+        return status(f'{NODE_NAME}: support', DiagnosticStatus.OK,
+                      'sleeper line removed' if found else 'no sleeper line',
+                      stage.status_values())
 
     def _log_events(self, silent: bool, stopped: bool, implausible) -> None:
         h, est = self.live.health, self.live.estimator
