@@ -40,7 +40,7 @@ import numpy as np
 from ..errors import UserError
 from ..model import linear as mdl
 from ..model.adjustable import Adjustable, adjusted, TRACK_VALUES, value_of, VEHICLE_VALUES
-from ..model.response import acceleration_frf
+from ..model.response import acceleration_frf, inversion, wheelset_inputs
 from ..model.vehicle import Vehicle
 from .spectral import CrossSpectra
 
@@ -94,10 +94,10 @@ class SpectralCriterion:
                              self.f_hz[self._span])
         rows: Dict[str, List] = {}
         for cs in self.spectra:
-            j = self.wheelsets[cs.sensors[0]]
-            wheels = [2 * (j - 1), 2 * (j - 1) + 1]
+            wheels = wheelset_inputs(self.wheelsets[cs.sensors[0]])
             Hg = H[:, list(cs.sensors)][:, :, wheels]
-            psds = _rail_psd(Hg, cs.S[self._span], [self.sides[i] for i in cs.sensors])
+            psds = _rail_psd(inversion(Hg), cs.S[self._span],
+                             [self.sides[i] for i in cs.sensors])
             keep = np.ones(len(H)) if cs.lines is None else (~cs.lines[self._span]).astype(float)
             counts = np.add.reduceat(keep, self._starts)
             for rail, psd in psds.items():
@@ -137,13 +137,16 @@ def _cubic(rows):
     return x, y, np.linalg.lstsq(np.vander(x, POLY_DEGREE + 1), y, rcond=None)[0]
 
 
-def _rail_psd(H: np.ndarray, S: np.ndarray, sides: Sequence[str]) -> Dict[str, np.ndarray]:
-    """Roughness PSD per rail from one wheelset's ``H`` (nf, n_g, 2) and ``S`` (nf, n_g, n_g)."""
+def _rail_psd(inverse: np.ndarray, S: np.ndarray, sides: Sequence[str]) -> Dict[str, np.ndarray]:
+    """Roughness PSD per rail: ``H^-1 S H^-H`` (two sensors), ``S w`` (one).
+
+    ``inverse``: the wheelset's :func:`~train_rough_ros.model.response.inversion`; ``S``
+    (nf, n_g, n_g) its sensors' cross-spectra.
+    """
     if len(sides) == 2:
-        Hi = np.linalg.inv(H)
-        P = np.einsum('fij,fjk,flk->fil', Hi, S, Hi.conj()).real
+        P = np.einsum('fij,fjk,flk->fil', inverse, S, inverse.conj()).real
         return {'left': P[:, 0, 0], 'right': P[:, 1, 1]}     # rows of H^-1: the wheels
-    return {sides[0]: S[:, 0, 0].real / np.sum(np.abs(H[:, 0, :]) ** 2, axis=1)}
+    return {sides[0]: S[:, 0, 0].real * inverse}
 
 
 @dataclass

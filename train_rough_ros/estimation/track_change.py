@@ -25,9 +25,9 @@ import numpy as np
 
 from ..model import linear as mdl
 from ..model.adjustable import adjusted
-from ..model.response import acceleration_frf
+from ..model.response import acceleration_frf, inversion, wheelset_inputs
 from ..model.vehicle import Vehicle
-from .spectral import line_bins
+from .spectral import groups_by_wheelset, line_bins
 
 WINDOW_S = 0.5                 # window length (s); 512 samples at 1 kHz
 SUPPORT_FACTORS = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6, 8.0)
@@ -67,9 +67,7 @@ class TrackChangeMonitor:
         self.reference = {rail: np.asarray(c, dtype=float)
                           for rail, c in reference_cubics.items()}
         self.sides = [s.side for s in vehicle.sensors]
-        self.groups: Dict[int, List[int]] = {}
-        for i, s in enumerate(vehicle.sensors):
-            self.groups.setdefault(s.wheelset, []).append(i)
+        self.groups = groups_by_wheelset([s.wheelset for s in vehicle.sensors])
         self.f_hz = self.collector.f_hz
         self._bands(f_band_hz)
         base = track if track is not None else mdl.Track()
@@ -81,12 +79,8 @@ class TrackChangeMonitor:
         H = np.stack([acceleration_frf(mdl.reduced_model(mdl.full_model(v, t)), self.f_hz)
                       for v, t in candidates])
         # Per wheelset, what turns its spectra into the rails' (fixed: computed once).
-        self._inverse = {}
-        for wheelset, sensors in self.groups.items():
-            wheels = [2 * (wheelset - 1), 2 * (wheelset - 1) + 1]
-            Hg = H[:, :, sensors][:, :, :, wheels]                # (nS, nf, ng, 2)
-            self._inverse[wheelset] = (np.linalg.inv(Hg) if len(sensors) == 2 else
-                                       1.0 / np.sum(np.abs(Hg[:, :, 0, :]) ** 2, axis=2))
+        self._inverse = {wheelset: inversion(H[:, :, sensors][:, :, :, wheelset_inputs(wheelset)])
+                         for wheelset, sensors in self.groups.items()}
         self.fits: List[WindowFit] = []
         self._done = 0
 

@@ -23,3 +23,21 @@ def acceleration_frf(model: SecondOrderModel, f_hz: np.ndarray) -> np.ndarray:
                              + 1j * w[:, None, None] * model.c_h_ns_per_m)
     displacement = np.linalg.solve(impedance, force)
     return -(w ** 2)[:, None, None] * np.einsum('sn,fnw->fsw', model.sensor_rows, displacement)
+
+
+def wheelset_inputs(wheelset: int) -> list:
+    """Input indices of a wheelset's two wheels (left, right) in ``H``'s last axis."""
+    return [2 * (wheelset - 1), 2 * (wheelset - 1) + 1]
+
+
+def inversion(H_group: np.ndarray) -> np.ndarray:
+    """Return what turns one wheelset's sensor spectra into its rails' roughness.
+
+    ``H_group`` (..., nf, n_g, 2): the wheelset's sensors against its two wheels. Two sensors:
+    ``H^-1`` (..., nf, 2, 2), rows the wheels (``R = H^-1 Y``). One sensor: the weight
+    ``1 / (|H_L|^2 + |H_R|^2)`` (..., nf) of its power, the other rail's roughness taken alike
+    in spectrum (it cannot be told apart).
+    """
+    if H_group.shape[-2] == 2:
+        return np.linalg.inv(H_group)
+    return 1.0 / np.sum(np.abs(H_group[..., 0, :]) ** 2, axis=-1)
