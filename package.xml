@@ -21,6 +21,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-h5py</exec_depend>        <!-- train-rough import: HDF5, .mat v7.3 -->
+  <exec_depend>python3-pyarrow</exec_depend>     <!-- train-rough import: CSV, Parquet -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

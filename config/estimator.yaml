@@ -8,7 +8,10 @@ discretization: tustin_prewarped  # tustin_prewarped (default) or tustin (the se
 q_p_m2: 1.0e-11                 # input random walk, m^2 per sample (D^2 Q_p / R ~ 2500)
 q_x: 1.0e-18                    # state process noise, per sample (result insensitive 1e-22..1e-14)
 r_mps2_sq: null                 # measurement noise (m/s^2)^2; null: from the Imu covariance
-sensor_delay_s: 0.00104         # anti-alias group delay (4th-order Butterworth at 400 Hz)
+sensor_delay_s: null            # anti-alias group delay (s); null: the recording's sensor
+#                                 description (simulate, import), else 0 assumed and reported
+anti_alias_cutoff_hz: null      # its -3 dB cut-off (Hz; the band ends at 0.8 of it); null: the
+#                                 description, else 0.4 x the sampling rate assumed
 bias_time_constant_s: 5.0       # causal removal of gravity and sensor bias
 bin_m: 0.01                     # output chainage grid
 longest_wavelength_m: 3.0       # identifiable band, long end

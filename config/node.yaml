@@ -34,7 +34,10 @@
     q_x: 1.0e-18                  # state process noise per sample
     r_mps2_sq: -1.0               # noise (m/s^2)^2; <= 0: the Imu covariance, else the default
     default_r_mps2_sq: 0.0025
-    sensor_delay_s: 0.00104       # anti-alias filter group delay of the sensors
+    sensor_delay_s: -1.0          # anti-alias group delay of the sensors (s); < 0: unknown, 0
+    #                               assumed (said in /diagnostics); the simulator's 1 kHz sensor:
+    #                               0.001039447 (its bags say so: metadata.yaml custom_data)
+    anti_alias_cutoff_hz: -1.0    # its -3 dB cut-off (Hz); <= 0: 0.4 sampling_rate_hz assumed
     bias_time_constant_s: 5.0     # causal gravity + bias removal
     drift_highpass_hz: 1.0
     gap_reset_s: 0.1              # a gap in all sensors longer than this restarts the filter

@@ -161,6 +161,29 @@ def test_a_wrong_track_is_reported_not_silently_processed(runs, tmp_path):
     """A rigid-track bag processed as ballasted gives roughness no rail has: a warning."""
     right = _process(runs, tmp_path / 'r', 'default')
     wrong = _process(runs, tmp_path / 'w', 'default', params=replace(PARAMS, track='ballasted'))
-    assert right['warnings'] == []
+    assert right['warnings'] == [] and right['model_check']['verdict'] == 'ok'
     assert min(acc['correlation'] for acc in wrong['accuracy'].values()) < 0.5
-    assert len(wrong['warnings']) == 2 and all('ballasted track' in w for w in wrong['warnings'])
+    # Both checks: the levels no rail has (per rail), the spectral shape no rail has.
+    level, shape = wrong['warnings'][:2], wrong['warnings'][2:]
+    assert len(level) == 2 and all('ballasted track' in w for w in level)
+    assert len(shape) == 1 and 'fit rigid track far better than the given ballasted' in shape[0]
+    assert wrong['model_check']['verdict'] == 'track type'
+
+
+def test_a_ballasted_track_given_as_rigid_is_reported(runs, tmp_path):
+    """The worn rail of flexible_track through a rigid-track filter: +22 dB above ISO 3095.
+
+    Below the level check's 25 dB (a corrugated rail reaches 20-25 dB), so before the model
+    check it went without a word; the spectral shape the model leaves gives it away.
+    """
+    bag, vehicle = runs('flexible_track')
+    summary = process_bag(bag, vehicle, tmp_path / 'out', PARAMS, figure=False)
+    check = summary['model_check']
+    assert check['checked'] and check['verdict'] == 'track type', check
+    assert check['scatter_other_db'] < 0.2 * check['scatter_db']
+    assert [w for w in summary['warnings'] if 'fit ballasted track far better than the given '
+            'rigid' in w]
+    assert not any('ISO 3095' in w for w in summary['warnings'])
+    told = process_bag(bag, vehicle, tmp_path / 'told', params_for('flexible_track', PARAMS),
+                       figure=False)
+    assert told['warnings'] == [] and told['model_check']['verdict'] == 'ok'

@@ -44,7 +44,9 @@ def _dds_run(tmp_path):
     from train_rough_ros.model.vehicle import load_vehicle
     from train_rough_ros.pipeline.offline import live_bins
     domain = 40 + os.getpid() % 150
-    node = _node(domain)                      # default parameters: scale calibration on
+    # Default parameters (scale calibration on) and the sensor's delay, as a node is told it:
+    # the bag's sensor description gives it to process and live_bins, not to a node.
+    node = _node(domain, '-p', 'sensor_delay_s:=0.001039447')
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     rclpy.init()
     probe = rclpy.create_node('probe')

@@ -176,7 +176,7 @@ def test_roughness_figure_holds_envelopes_defects_zooms_and_spectra(tmp_path, dr
     assert [z.get_title().split(' at ')[0] for z in zooms] == ['left weld', 'right weld',
                                                                'left weld']
     for ax, rail, true_here, labels in [(left, 'left', 31, 0), (right, 'right', 1, 1)]:
-        assert ax.get_title().startswith(f'{rail} rail: roughness, band 6.3 cm to 3 m')
+        assert ax.get_title().startswith(f'{rail} rail: roughness, band 6.25 cm to 3 m')
         assert len(ax.collections) == 3                     # truth, estimate, true defects
         marks, = [c for c in ax.collections if isinstance(c, LineCollection)]
         assert len(marks.get_segments()) == true_here

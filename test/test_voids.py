@@ -218,20 +218,24 @@ def test_the_support_stages_voids_do_not_depend_on_the_blocks():
 
 
 def test_defects_csv_has_the_sleepers_of_voids(tmp_path):
-    defects = [Defect(10.0, 'left', 'weld', 3e-4, 0.6, 1.0),
+    defects = [Defect(10.0, 'left', 'weld', 3e-4, 0.6, 1.0, significance=12.5, threshold=5.2,
+                      background_m=2.4e-5),
                Defect(20.0, 'right', 'void', 1.2e-3, 1.3, 0.8, severe=True, sleepers=2)]
     write_defects_csv(tmp_path / 'defects.csv', defects)
     lines = (tmp_path / 'defects.csv').read_text().splitlines()
-    assert lines[0].endswith(',score,sleepers')
-    assert lines[1].endswith(',1.000,') and lines[2].endswith(',0.800,2')
-    assert [(d.kind, d.sleepers) for d in read_defects_csv(tmp_path / 'defects.csv')] == \
-        [('weld', 0), ('void', 2)]
+    assert lines[0].endswith(',score,sleepers,significance,threshold,background_m')
+    assert lines[1].endswith(',1.000,,12.50,5.20,2.400e-05')
+    assert lines[2].endswith(',0.800,2,,,')          # a void has no background z
+    back = read_defects_csv(tmp_path / 'defects.csv')
+    assert [(d.kind, d.sleepers) for d in back] == [('weld', 0), ('void', 2)]
+    assert (back[0].significance, back[0].threshold, back[0].background_m) == (12.5, 5.2, 2.4e-5)
+    assert np.isnan(back[1].significance)
     # A file written before voids: no column, no sleepers.
     old = tmp_path / 'old.csv'
     old.write_text('chainage_m,rail,kind,depth_m,length_m,score\n1.0,left,weld,3e-4,0.6,1.0\n')
-    assert read_defects_csv(old)[0].sleepers == 0
+    assert read_defects_csv(old)[0].sleepers == 0 and np.isnan(read_defects_csv(old)[0].threshold)
     bad = tmp_path / 'bad.csv'
-    bad.write_text(lines[0] + '\n1.0,left,void,1e-3,0.6,1.0,two\n')
+    bad.write_text(lines[0] + '\n1.0,left,void,1e-3,0.6,1.0,two,,,\n')
     with pytest.raises(UserError, match="sleepers: expected a whole number of sleepers, got"):
         read_defects_csv(bad)
 

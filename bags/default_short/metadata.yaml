@@ -83,4 +83,9 @@ rosbag2_bagfile_information:
     message_count: 48609
   custom_data:
     writer: train_rough_ros
+    train_rough_ros.sensor.delay_s: '0.001039447'
+    train_rough_ros.sensor.anti_alias_cutoff_hz: '400.0'
+    train_rough_ros.sensor.noise_variance_mps2_sq: '0.0025000000000000005'
+    train_rough_ros.sensor.anti_alias: Butterworth order 4 at 400 Hz
+    train_rough_ros.sensor.source: simulator
   ros_distro: jazzy

@@ -35,7 +35,7 @@ sleepers counted in ``sleepers`` (0 for the other kinds).
 :mod:`train_rough_ros.evaluation`'s.
 """
 from dataclasses import dataclass, fields, replace
-from typing import List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -68,7 +68,13 @@ class DetectorParams:
 
 @dataclass
 class Defect:
-    """One detection: chainage (m), rail, kind, depth (m, positive), length (m), score."""
+    """One detection: chainage (m), rail, kind, depth (m, positive), length (m), score.
+
+    How far it stood above its background: ``significance`` = ``z`` (template amplitude over
+    the background's robust spread, module docstring), against the alert's ``threshold``
+    (``score`` = ``min(1, z / (2 threshold))``); ``background_m`` the background's spread as a
+    depth (``depth_m / z``). NaN for detections read from a file without them, and voids.
+    """
 
     chainage_m: float
     rail: str
@@ -79,6 +85,9 @@ class Defect:
     peak: bool = False
     severe: bool = False           # depth >= severe_depth_m: an error, not a warning
     sleepers: int = 0              # a void's voided sleepers (0: not a void)
+    significance: float = float('nan')
+    threshold: float = float('nan')
+    background_m: float = float('nan')
 
 
 _SLOPE = np.array([0.5, 0.0, -0.5])      # central difference (per bin)
@@ -378,7 +387,9 @@ class DefectDetector:
         return Defect(chainage_m=float(self.x0 + i * self.bin_m), rail=self.rail, kind=kind,
                       depth_m=abs(amplitude), length_m=float(length),
                       score=float(min(1.0, 0.5 * z / threshold)),
-                      peak=amplitude < 0, severe=abs(amplitude) >= self.params.severe_depth_m)
+                      peak=amplitude < 0, severe=abs(amplitude) >= self.params.severe_depth_m,
+                      significance=float(z), threshold=float(threshold),
+                      background_m=abs(amplitude) / z if z > 0 else float('nan'))
 
 
 def detect(chainage_m: np.ndarray, roughness_m: np.ndarray, rail: str, taps: np.ndarray,
@@ -417,19 +428,23 @@ def bridge_reach_m(params: Optional[DetectorParams] = None) -> float:
 
 DEFECT_COLUMNS = ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'score')
 VOID_COLUMNS = ('sleepers',)       # after DEFECT_COLUMNS: empty but for voids
+BACKGROUND_COLUMNS = ('significance', 'threshold', 'background_m')   # empty for voids
 
 
 def write_defects_csv(path, defects: Sequence[Defect]) -> None:
-    """``chainage_m,rail,kind,depth_m,length_m,score,sleepers`` per detection.
+    """Write one row per detection: :data:`DEFECT_COLUMNS`, ``sleepers``, the background.
 
-    ``sleepers``: a void's voided sleepers, empty for the other kinds.
+    ``sleepers``: a void's voided sleepers, empty for the other kinds; the last three: how
+    far above its background the alert stood (:class:`Defect`), empty where unknown.
     """
     with open(path, 'w', encoding='utf-8') as stream:
-        stream.write(','.join(DEFECT_COLUMNS + VOID_COLUMNS) + '\n')
+        stream.write(','.join(DEFECT_COLUMNS + VOID_COLUMNS + BACKGROUND_COLUMNS) + '\n')
         for d in defects:
             sleepers = d.sleepers if d.kind == 'void' else ''
+            background = ','.join('' if not np.isfinite(v) else f'{v:{form}}' for v, form in (
+                (d.significance, '.2f'), (d.threshold, '.2f'), (d.background_m, '.3e')))
             stream.write(f'{d.chainage_m:.3f},{d.rail},{d.kind},{d.depth_m:.4e},'
-                         f'{d.length_m:.3f},{d.score:.3f},{sleepers}\n')
+                         f'{d.length_m:.3f},{d.score:.3f},{sleepers},{background}\n')
 
 
 def read_defects_csv(path, severe_depth_m: float = DetectorParams.severe_depth_m) -> List[Defect]:
@@ -441,8 +456,21 @@ def read_defects_csv(path, severe_depth_m: float = DetectorParams.severe_depth_m
     numbers = ('chainage_m', 'depth_m', 'length_m', 'score')
     return [Defect(chainage_m=row['chainage_m'], rail=row['rail'], kind=row['kind'],
                    depth_m=row['depth_m'], length_m=row['length_m'], score=row['score'],
-                   severe=row['depth_m'] >= severe_depth_m, sleepers=_sleepers(row, path))
+                   severe=row['depth_m'] >= severe_depth_m, sleepers=_sleepers(row, path),
+                   **_background(row, path))
             for row in read_rows(path, required=DEFECT_COLUMNS, numeric=numbers)]
+
+
+def _background(row, path) -> Dict[str, float]:
+    """Return a row's background columns (NaN where empty or absent: older files, voids)."""
+    out = {}
+    for name in BACKGROUND_COLUMNS:
+        text = (row.get(name) or '').strip()
+        try:
+            out[name] = float(text) if text else float('nan')
+        except ValueError:
+            fail(str(path), name, f'expected a number, got {text!r}')
+    return out
 
 
 def _sleepers(row, path) -> int:

@@ -1,10 +1,12 @@
 """Is the estimated roughness one a rail can have? A guard against a wrong model.
 
-ISO 3095's limit is a smooth rail; worn rail lies some 10 dB above it, corrugation some
-20-25 dB in its band. A median section (its worst band) ``IMPLAUSIBLE_EXCESS_DB`` above the
-limit is what a wrong vehicle file or track gives (measured: a rigid-track bag processed with
-``--track ballasted``, +43 dB; the +10 dB worn rail of ``flexible_track``, +11 dB, and with the
-filter on rigid track instead of ballasted, +22 dB). Used offline on the section spectra
+ISO 3095's limit is a smooth rail; worn rail lies some 10 dB above it, corrugation, the
+roughest rail in service, some 20-25 dB in its band. A median section (its worst band) more
+than ``IMPLAUSIBLE_EXCESS_DB`` above the limit is no rail a line keeps in service: a wrong
+vehicle file or track (measured: a rigid-track bag processed with ``--track ballasted``,
++43 dB). A wrong model can also stay below it (the +10 dB worn rail of ``flexible_track``
+given to a filter on rigid track: +22 dB); its spectral shape gives it away
+(:mod:`~train_rough_ros.pipeline.model_check`). Used offline on the section spectra
 (:func:`plausibility_warnings`) and live on each section as it completes (:class:`LevelMonitor`).
 """
 from typing import Dict, Iterable, List
@@ -13,7 +15,7 @@ import numpy as np
 
 from .spectra import iso3095_level_db
 
-IMPLAUSIBLE_EXCESS_DB = 35.0
+IMPLAUSIBLE_EXCESS_DB = 25.0
 
 
 def worst_band_excess_db(levels: np.ndarray, bands: np.ndarray) -> np.ndarray:

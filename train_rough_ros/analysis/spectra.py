@@ -5,7 +5,7 @@ with ``r_rms^2`` the profile's variance in that band, computed here by Parseval 
 of the (detrended, Hann-tapered and power-corrected) profile.
 """
 from functools import lru_cache
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -129,6 +129,28 @@ def format_wavelength(wavelength_m: float) -> str:
                80, 100, 125, 160, 200, 250, 315]
     best = min(nominal, key=lambda v: abs(np.log(v / cm)))
     return f'{best / 100:g} m' if best >= 100 else f'{best:g} cm'
+
+
+def format_length(length_m: float) -> str:
+    """Print a band edge in three digits, in cm below 1 m (``3.13 cm``, ``3 m``)."""
+    return f'{length_m * 100:.3g} cm' if length_m < 1.0 else f'{length_m:.3g} m'
+
+
+def format_band(band_m: Sequence[float]) -> str:
+    """Print the identifiable band as every output does: ``3.13 cm to 3 m``.
+
+    From ``summary.json → identifiable_band_m`` (console, figures, report and node log alike),
+    so one band is printed one way; the section levels are its 1/3-octave bands whose whole
+    width lies inside (:func:`format_section_bands`).
+    """
+    return f'{format_length(band_m[0])} to {format_length(band_m[1])}'
+
+
+def format_section_bands(bands_m: Sequence[float]) -> str:
+    """Print the 1/3-octave bands of the sections by their centres: ``4 cm to 2.5 m``."""
+    if not len(bands_m):
+        return 'none'
+    return f'{format_wavelength(min(bands_m))} to {format_wavelength(max(bands_m))}'
 
 
 def bridged(profile_m: np.ndarray, bridge: Optional[np.ndarray] = None) -> np.ndarray:

@@ -38,6 +38,10 @@ def _cmd_simulate(args) -> int:
     from ..sim.scenario import load_scenario
     from ..sim.simulate import simulate
     scenario = load_scenario(args.scenario)
+    export = getattr(args, 'export', None)
+    if export:
+        from ..sim.campaign import parse_formats
+        export = parse_formats(export)          # a bad name fails before the simulation
     print(f'simulating {scenario.name!r}: {scenario.description}', file=sys.stderr)
     result = simulate(scenario, progress=Progress('simulate', enabled=not args.quiet))
     _report_contact(result)
@@ -46,6 +50,21 @@ def _cmd_simulate(args) -> int:
     print(f"wrote {args.out}: {info['sensors']} sensors x {info['samples_per_sensor']} samples, "
           f"{info['duration_s']:.1f} s, {info['distance_m']:.0f} m, {info['defects']} defects, "
           f"contact lost {100 * info['contact_loss_fraction']:.3f} % of wheel-time")
+    if export:
+        from ..sim.campaign import export_campaign
+        written = export_campaign(result, args.out, export)
+        names = ', '.join(path.name for paths in written.values() for path in paths)
+        print(f'wrote {args.out}/campaign: {names} and mapping.yaml (for train-rough import)')
+    return 0
+
+
+def _cmd_import(args) -> int:
+    from .campaign_import import format_import_summary, import_campaign
+    from .progress import Progress
+    from ..model.vehicle import load_vehicle
+    summary = import_campaign(args.files, args.mapping, load_vehicle(args.vehicle), args.out,
+                              progress=Progress('import', enabled=not args.quiet))
+    print('\n'.join(format_import_summary(summary)))
     return 0
 
 
@@ -83,9 +102,11 @@ def _cmd_process(args) -> int:
     from ..model.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     params, detector = _load_run_params(args.params, args.track)
+    from ..estimation.params import params_from_dict
     if args.calibrate:
-        from ..estimation.params import params_from_dict
         params = params_from_dict({'calibration': 'auto'}, '--calibrate', base=params)
+    if args.section_m is not None:
+        params = params_from_dict({'section_m': args.section_m}, '--section-m', base=params)
     summary = process_bag(args.bag, vehicle, args.out, params,
                           progress=Progress('process', enabled=not args.quiet),
                           detector_params=detector)
@@ -121,21 +142,31 @@ def _cmd_calibrate(args) -> int:
 
 def format_process_summary(summary, out_dir) -> str:
     """Describe in a few lines what ``process`` did and how well."""
+    from ..analysis.spectra import format_band, format_section_bands
+    scale = summary.get('odometry_scale', {'status': 'calibrated'})
+    scale_text = (f"odometry scale error {summary['odometry_scale_error'] * 100:+.4f} %"
+                  if scale['status'] == 'calibrated' else
+                  f"odometry scale not calibrated ({scale['status']})")
+    sections = summary.get('sections', {})
     lines = [f"processed {summary['bag']}: {summary['samples']} samples x {summary['sensors']} "
              f"sensors, {summary['duration_s']:.1f} s of data in {summary['processing_s']:.1f} s "
              f"({summary['realtime_factor']:.0f}x real time; filter alone "
              f"{summary['filter_realtime_factor']:.0f}x)",
              f"model: {summary['model']} ({summary['model_states']} states, "
              f"{summary.get('track', 'rigid')} track), filter: "
-             f"{summary['filter']}, band {summary['identifiable_band_m'][0] * 100:.1f} cm to "
-             f"{summary['identifiable_band_m'][1]:g} m, odometry scale error "
-             f"{summary['odometry_scale_error'] * 100:+.4f} %"]
+             f"{summary['filter']}, band {format_band(summary['identifiable_band_m'])}, "
+             f"{scale_text}",
+             f"sections of {sections.get('section_m', 100):g} m, 1/3-octave bands "
+             f"{format_section_bands(sections.get('bands_m', []))}"]
+    if scale['status'] != 'calibrated':
+        lines.append(f"odometry scale: {scale['reason']}")
     if 'accuracy' in summary or 'defect_accuracy' in summary:
         from ..evaluation.run import format_evaluation
         lines += format_evaluation(summary)
     else:
         lines.append(f"defects: {summary['defects_found']} found")
     lines += [f'warning: {w}' for w in summary.get('warnings', [])]
+    lines += [f'assumed: {a}' for a in summary.get('assumed_defaults', [])]
     lines.append(f'outputs in {out_dir}: roughness.csv, defects.csv, sections.csv, '
                  'summary.json, roughness.png, sections.png, report.html')
     return '\n'.join(lines)
@@ -250,7 +281,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help='scenario name in config/scenarios/ or a YAML file (default: default)')
     p.add_argument('--out', required=True, help='bag directory to create')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.add_argument('--export', metavar='FORMATS',
+                   help='also write BAG/campaign/: the run as measurement files, comma-separated '
+                        'csv,mat5,mat73,hdf5,parquet (or all), with their import mapping.yaml')
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser('import', help='measurement files (CSV, .mat, HDF5, Parquet) -> a bag')
+    p.add_argument('files', nargs='+', metavar='FILE',
+                   help='the files of one run, in order (gaps between them kept as gaps)')
+    p.add_argument('--mapping', required=True,
+                   help='import mapping YAML: columns, units, sensors '
+                        '(config/import/mapping_example.yaml)')
+    p.add_argument('--vehicle', default=str(default_vehicle_path()),
+                   help='vehicle YAML file naming the sensors (default: the Manchester coach)')
+    p.add_argument('--out', required=True, help='bag directory to create')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_import)
 
     p = sub.add_parser('process', help='estimate roughness from a bag (offline)')
     p.add_argument('bag', help=BAG_HELP)
@@ -261,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--calibrate', action='store_true',
                    help='calibrate the vehicle and track on the recording first (its first '
                         'km) and process with the calibrated model (OUT/calibration.yaml)')
+    p.add_argument('--section-m', type=float, metavar='M',
+                   help="section length of sections.csv (m); default the parameters' "
+                        'section_m (100)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_process)
 

@@ -25,7 +25,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..analysis.overview import ProfileOverview
-from ..analysis.spectra import format_wavelength, iso3095_level_db, MIN_COVERED_FRACTION
+from ..analysis.spectra import (format_band, format_wavelength, iso3095_level_db,
+                                MIN_COVERED_FRACTION)
 
 COLOURS = {'left': 'C0', 'right': 'C3'}
 TRUTH_COLOUR = '0.55'
@@ -102,9 +103,8 @@ def _draw_overview(ax, rail: str, overview, defects, summary, truth) -> None:
         # Where the calibrated track does not hold, the roughness is less reliable.
         ax.axvspan(zone['from_m'], zone['to_m'], color='0.85', zorder=0,
                    label='track differs from the calibrated model' if i == 0 else None)
-    shortest, longest = summary['identifiable_band_m']
-    ax.set_title(f'{rail} rail: roughness, band {format_wavelength(shortest)} to '
-                 f'{longest:g} m', fontsize=10)
+    ax.set_title(f"{rail} rail: roughness, band {format_band(summary['identifiable_band_m'])}",
+                 fontsize=10)
     ax.set_xlabel('chainage (m)')
     ax.set_ylabel('roughness (um)')
     ax.legend(loc='lower right')

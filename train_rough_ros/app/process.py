@@ -32,8 +32,10 @@ from ..estimation.estimator import shortest_wavelength_m
 from ..estimation.params import EstimatorParams
 from ..io.bag import imu_topic, ODOM_TYPE
 from ..io.mcap_stream import BagStream
+from ..io.sensor_description import read_sensor_description
 from ..model.vehicle import Vehicle
 from ..pipeline.offline import first_pass
+from ..pipeline.sensor_defaults import resolve_sensor
 
 ODOM_TOPIC = '/odom'
 
@@ -77,8 +79,13 @@ def open_recording(bag_dir: Path, vehicle: Vehicle) -> BagStream:
 def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                 progress: Optional[Callable[[float], None]] = None,
                 figure: bool = True, detector_params: Optional[DetectorParams] = None,
-                section_m: float = 100.0) -> Dict:
-    """Run the estimator over a recording and write the outputs; returns the summary."""
+                section_m: Optional[float] = None) -> Dict:
+    """Run the estimator over a recording and write the outputs; returns the summary.
+
+    ``section_m`` replaces ``params.section_m``. The sensor's delay and noise come from the
+    parameters, the data or the recording's description, else are assumed and said
+    (:mod:`~train_rough_ros.pipeline.sensor_defaults`).
+    """
     # One-time start-up, like the imports: numba loads the compiled filter loop (~0.2 s).
     # Timed apart (startup_s) so that realtime_factor is the processing's throughput.
     t_startup = time.perf_counter()
@@ -87,6 +94,9 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     stages = Stages()
     bag_dir, out_dir = Path(bag_dir), Path(out_dir)
     stream = open_recording(bag_dir, vehicle)
+    if section_m is not None:
+        params = replace(params, section_m=float(section_m))
+    params, sensor = resolve_sensor(params, read_sensor_description(bag_dir))
     tmp = out_dir.with_name(out_dir.name + '.partial')
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -97,18 +107,15 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                          _monitor_factory(vehicle, params, calibration))
         stages.done('filter')
         support, changes = _track_changes(run, vehicle, params)
-        outputs = _refine(run, tmp, params, detector_params or DetectorParams(), section_m)
+        outputs = _refine(run, tmp, params, detector_params or DetectorParams())
         outputs.support = support
         stages.done('refine')
         if calibration:      # the summary names the file in the output folder
             params = replace(params, track=calibration['track_file'])
         summary = run_summary(bag_dir, vehicle, params, run, stream, outputs, stages,
-                              startup_s)
-        summary['calibration'] = calibration or {'mode': 'off'}
-        summary['sleepers'] = outputs.sleepers.summary()
-        if changes is not None:
-            summary['track_changes'] = changes
-            summary['warnings'] += [track_change_warning(z) for z in changes]
+                              startup_s, sensor)
+        _complete(summary, outputs, calibration, changes,
+                  _model_check(bag_dir, vehicle, params, calibration))
         outputs.write_tables(tmp, summary)
         stages.done('write')
         _finish(bag_dir, tmp, summary, outputs, figure, stages)
@@ -119,10 +126,35 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
         shutil.rmtree(tmp, ignore_errors=True)
     for line in summary['warnings']:
         print(f'process: warning: {line}', file=sys.stderr)
+    for line in summary['assumed_defaults']:
+        print(f'process: assumed: {line}', file=sys.stderr)
     skipped = summary['counters']['invalid_values']
     if skipped:
         print(f'process: skipped {skipped} NaN/inf sensor values', file=sys.stderr)
     return summary
+
+
+def _model_check(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, calibration):
+    """Without a calibration, judge whether the given model leaves a spectrum a rail can have."""
+    if calibration:
+        return None           # the calibration judged the model (and chose the track type)
+    from ..model.track_file import load_track
+    from ..pipeline.model_check import check_model
+    return check_model(open_recording(bag_dir, vehicle), vehicle, load_track(params.track),
+                       params)
+
+
+def _complete(summary: Dict, outputs: RunOutputs, calibration, changes, check) -> None:
+    """Add the model's checks to the summary: calibration, model check, support, changes."""
+    from ..pipeline.model_check import model_check_warnings
+    summary['calibration'] = calibration or {'mode': 'off'}
+    summary['sleepers'] = outputs.sleepers.summary()
+    if check is not None:
+        summary['model_check'] = check
+        summary['warnings'] += model_check_warnings(check, summary['track'])
+    if changes is not None:
+        summary['track_changes'] = changes
+        summary['warnings'] += [track_change_warning(z) for z in changes]
 
 
 def _calibrated(bag_dir: Path, vehicle: Vehicle, params: EstimatorParams, tmp: Path,
@@ -163,7 +195,8 @@ def _monitor_factory(vehicle: Vehicle, params: EstimatorParams, calibration):
     if not cubics:
         return None
     track = load_track(params.track)
-    return lambda fs_hz: TrackChangeMonitor(vehicle, track, fs_hz, cubics, fit_band_hz(fs_hz))
+    return lambda fs_hz: TrackChangeMonitor(vehicle, track, fs_hz, cubics,
+                                            fit_band_hz(fs_hz, params.anti_alias_cutoff_hz))
 
 
 def _track_changes(run, vehicle: Vehicle, params: EstimatorParams):
@@ -189,8 +222,8 @@ def track_change_warning(zone) -> str:
             'roughness there is less reliable (sections.csv: track_flag)')
 
 
-def _refine(run, tmp: Path, params: EstimatorParams, detector_params: DetectorParams,
-            section_m: float) -> RunOutputs:
+def _refine(run, tmp: Path, params: EstimatorParams,
+            detector_params: DetectorParams) -> RunOutputs:
     """Bin the run again with the final scale and band, into the streaming outputs."""
     speeds = run.estimator.history.odometry()[:, 2]
     top_speed = float(np.percentile(speeds, 99)) if len(speeds) else None
@@ -199,9 +232,9 @@ def _refine(run, tmp: Path, params: EstimatorParams, detector_params: DetectorPa
     from ..pipeline.support import SupportStage
     rails = sorted(run.estimator.rails)
     support = SupportStage.for_model(rails, params.bin_m, shortest_m, run.estimator.linear_model,
-                                     load_track(params.track), section_m=section_m)
+                                     load_track(params.track), section_m=params.section_m)
     outputs = RunOutputs(tmp / 'roughness.csv', rails, params, shortest_m, detector_params,
-                         section_m, support)
+                         params.section_m, support)
     outputs.top_speed_mps = top_speed
     for bins in run.estimator.refined(shortest_m):
         outputs.push(bins)

@@ -11,6 +11,7 @@ import html
 import json
 from pathlib import Path
 
+from ..analysis.spectra import format_band, format_section_bands
 from ..errors import UserError
 from ..io.csvio import read_rows
 
@@ -153,6 +154,13 @@ def write_report(out_dir) -> Path:
     return path
 
 
+def _scale_fact(summary) -> tuple:
+    scale = summary.get('odometry_scale', {'status': 'calibrated'})
+    if scale['status'] == 'calibrated':
+        return ('odometry scale error', f"{summary.get('odometry_scale_error', 0) * 100:+.4f} %")
+    return ('odometry scale', f"not calibrated ({scale['status']}): {scale['reason']}")
+
+
 def _facts(summary) -> list:
     """List the summary table's (item, value) rows."""
     band = summary.get('identifiable_band_m', [0, 0])
@@ -163,15 +171,19 @@ def _facts(summary) -> list:
                        f"({summary.get('realtime_factor', 0):.0f}x real time)"),
         ('model / filter', f"{summary.get('model')} ({summary.get('model_states')} states, "
                            f"{summary.get('track', 'rigid')} track), {summary.get('filter')}"),
-        ('identifiable band', f'{band[0] * 100:.1f} cm to {band[1]:g} m'),
-        ('odometry scale error', f"{summary.get('odometry_scale_error', 0) * 100:+.4f} %"),
+        ('identifiable band', format_band(band)),
+        _scale_fact(summary),
         ('defects found', str(summary.get('defects_found', 0))),
     ]
+    sections_bands = summary.get('sections', {}).get('bands_m', [])
+    facts.insert(4, ('sections', f"{summary.get('sections', {}).get('section_m', 100):g} m, "
+                                 f"1/3-octave bands {format_section_bands(sections_bands)}"))
     sections = summary.get('sections', {})
     for rail, count in sections.get('sections_exceeding_iso3095', {}).items():
         facts.append((f'{rail} rail: sections above ISO 3095',
                       f"{count} of {sections.get('section_m', 0):g} m"))
     facts += [('warning', w) for w in summary.get('warnings', [])]
+    facts += [('assumed', a) for a in summary.get('assumed_defaults', [])]
     for rail, acc in summary.get('accuracy', {}).items():
         facts.append((f'{rail} rail vs truth', f"correlation {acc['correlation']:.3f}, levels "
                                                f"within {acc['max_abs_level_error_db']:.1f} dB"))

@@ -27,7 +27,7 @@ and the fusion uses only their ratios.
 """
 import copy
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Dict, Iterator, List, Optional, Tuple
 
@@ -35,7 +35,7 @@ import numpy as np
 
 from ..model import linear as mdl
 from .chainage import OdometryBuffer, ScaleStage
-from ..model.discretize import BAND_FRACTION_OF_FS, discrete_model
+from ..model.discretize import BAND_FRACTION_OF_FS, band_rate_hz, discrete_model
 from .dsp import butter2_highpass_sos, sosfilt
 from .dkf import Covariances, DualKalmanFilter, SteadyStateDKF
 from .params import EstimatorParams
@@ -67,18 +67,21 @@ class Counters:
 
 def shortest_wavelength_m(params: EstimatorParams, fs_hz: float,
                           max_speed_mps: Optional[float]) -> float:
-    """Short end of the identifiable band: ``v_max / (BAND_FRACTION_OF_FS fs)`` unless set.
+    """Short end of the identifiable band: ``v_max / (BAND_FRACTION_OF_FS f_b)`` unless set.
 
     ``2 v / fs`` is the Nyquist wavelength. Above 0.32 fs the sensors' anti-alias filter
     (-3 dB at 0.4 fs) and the axle-box-on-bearing modes above Nyquist make the model unreliable
     (``discretize.prewarped_model``), so the band ends there: 6.25 cm at 20 m/s and 1 kHz.
+    ``f_b`` = :func:`~train_rough_ros.model.discretize.band_rate_hz`: ``fs``, or ``f_c / 0.4``
+    for an anti-alias cut-off ``f_c`` (``params.anti_alias_cutoff_hz``) below 0.4 fs.
     """
     if params.shortest_wavelength_m:
         return params.shortest_wavelength_m
     speed = params.max_speed_mps or max_speed_mps
     if not speed:
         raise ValueError('max_speed_mps is needed to set the identifiable band')
-    return max(speed / (BAND_FRACTION_OF_FS * fs_hz), 3 * params.bin_m)
+    rate_hz = band_rate_hz(fs_hz, params.anti_alias_cutoff_hz)
+    return max(speed / (BAND_FRACTION_OF_FS * rate_hz), 3 * params.bin_m)
 
 
 @lru_cache(maxsize=8)
@@ -157,6 +160,10 @@ class RoughnessEstimator:
     def __init__(self, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
                  r_mps2_sq: Optional[float] = None, max_speed_mps: Optional[float] = None,
                  history: Optional[History] = None, stream_output: bool = True):
+        if params.sensor_delay_s is None:
+            # Not resolved by the caller (pipeline.sensor_defaults reports what it assumes):
+            # no correction.
+            params = replace(params, sensor_delay_s=0.0)
         self.vehicle, self.params, self.fs_hz = vehicle, params, fs_hz
         self.inputs = [s.axle_box_index for s in vehicle.sensors]
         r = params.r_mps2_sq or r_mps2_sq or params.default_r_mps2_sq
@@ -448,6 +455,26 @@ class RoughnessEstimator:
                 job.result()
             self._calibration_jobs = []
         return merge_bins(out, self.binner.flush()) if self.stream_output else out
+
+    def scale_calibration_status(self) -> Dict[str, object]:
+        """Whether the odometry scale was calibrated, and if not, why (for the summary).
+
+        ``status``: ``calibrated`` (``scale_error`` is the estimate), ``off`` (the
+        parameter), ``impossible`` (no two instrumented wheels on one rail, > 1 m apart:
+        nothing to correlate) or ``no estimate`` (too short, or no window whole); the last
+        three leave the odometry as it is (``scale_error`` 0).
+        """
+        if not self.params.scale_calibration:
+            return {'status': 'off', 'reason': 'scale_calibration is false'}
+        if not self.scale.active:
+            return {'status': 'impossible',
+                    'reason': 'it needs two instrumented wheels on one rail more than 1 m '
+                              'apart (two wheelsets); the odometry is used as it is'}
+        if not self.scale_history:
+            return {'status': 'no estimate',
+                    'reason': f'no calibration window of {self.params.calibration_window_m:g} '
+                              'm was complete on both wheelsets; the odometry is used as it is'}
+        return {'status': 'calibrated', 'reason': ''}
 
     def refined(self, shortest_m: Optional[float] = None) -> Iterator[Dict[str, Bins]]:
         """Offline: bin the whole run again with the final scale (and band), block by block.

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import UserError
 from ..model import linear as mdl
+from ..model.discretize import band_rate_hz
 from ..model.adjustable import Adjustable, adjusted, TRACK_VALUES, value_of, VEHICLE_VALUES
 from ..model.response import acceleration_frf, inversion, wheelset_inputs
 from ..model.vehicle import Vehicle
@@ -64,9 +65,13 @@ MAX_EVALUATIONS = 60       # per start (each evaluation is one Jacobian too)
 INSEPARABLE = 0.8          # |correlation| above: the data fix only a combination
 
 
-def fit_band_hz(fs_hz: float) -> Tuple[float, float]:
-    """Return the band (Hz) the fit uses: ``F_LOW_HZ`` to ``TOP_FRACTION_OF_FS * fs``."""
-    return F_LOW_HZ, TOP_FRACTION_OF_FS * fs_hz
+def fit_band_hz(fs_hz: float, cutoff_hz: Optional[float] = None) -> Tuple[float, float]:
+    """Return the band (Hz) the fit uses: ``F_LOW_HZ`` to ``TOP_FRACTION_OF_FS * f_b``.
+
+    ``f_b`` = :func:`~train_rough_ros.model.discretize.band_rate_hz` (``fs``, lower for an
+    anti-alias cut-off ``cutoff_hz`` below 0.4 fs).
+    """
+    return F_LOW_HZ, TOP_FRACTION_OF_FS * band_rate_hz(fs_hz, cutoff_hz)
 
 
 class SpectralCriterion:

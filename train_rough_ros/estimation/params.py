@@ -14,6 +14,8 @@ from ..io.yamlio import load_yaml
 FILTERS = ('steady_state', 'time_varying')
 MODELS = ('reduced', 'full')
 CHAINAGE_SOURCES = ('distance', 'speed')
+MIN_SECTION_WAVELENGTHS = 4    # a section's spectrum needs its longest band a few times over
+MIN_SECTION_M = 10.0           # and several sleeper bays (the support condition per section)
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,9 @@ class EstimatorParams:
     q_x: float = 1e-18                     # state process noise per sample (state units^2)
     r_mps2_sq: Optional[float] = None      # measurement noise; None: from the Imu covariance
     default_r_mps2_sq: float = 0.0025      # used when neither is given
-    sensor_delay_s: float = 0.00104        # anti-alias group delay of the sensors
+    sensor_delay_s: Optional[float] = None  # anti-alias group delay; None: the recording's
+    #                                         sensor description, else 0 s assumed (reported)
+    anti_alias_cutoff_hz: Optional[float] = None  # -3 dB; None: the description, else 0.4 fs
     bias_time_constant_s: float = 5.0      # causal gravity + bias removal
     bin_m: float = 0.01                    # output chainage grid
     longest_wavelength_m: float = 3.0      # identifiable band, long end (drift)
@@ -44,6 +48,7 @@ class EstimatorParams:
     stamp_tolerance_s: float = 0.0002      # samples of the sensors closer than this: one instant
     gap_reset_s: float = 0.1               # a gap in all sensors longer than this resets
     calibration: str = 'off'               # off, auto (self-calibrate), or a calibration file
+    section_m: float = 100.0               # EN 15610 section length: sections.csv, live levels
 
     def to_dict(self) -> dict:
         """Plain-data form (for summary.json)."""
@@ -54,7 +59,8 @@ _CHOICES = {'model': MODELS, 'filter': FILTERS, 'chainage_source': CHAINAGE_SOUR
             'discretization': ('tustin', 'tustin_prewarped')}
 _MAY_BE_ZERO = {'q_x', 'sensor_delay_s', 'min_speed_mps'}
 _SIGNED = {'start_chainage_m'}
-_OPTIONAL = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
+_OPTIONAL = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps', 'sensor_delay_s',
+             'anti_alias_cutoff_hz'}
 
 
 def _checked(name: str, value, source: str):
@@ -99,6 +105,11 @@ def params_from_dict(data: dict, source: str = '<memory>',
                       source=source, noun='parameter')
     values = {name: _checked(name, value, source) for name, value in data.items()}
     params = replace(base or EstimatorParams(), **values)
+    shortest_section_m = max(MIN_SECTION_M, MIN_SECTION_WAVELENGTHS * params.longest_wavelength_m)
+    if params.section_m < shortest_section_m:
+        raise UserError(f'{source}: section_m must be at least {shortest_section_m:g} m (10 m, '
+                        f'and {MIN_SECTION_WAVELENGTHS} x longest_wavelength_m: a section holds '
+                        f'its longest band a few times), got {params.section_m:g}')
     if params.shortest_wavelength_m is not None and \
             params.shortest_wavelength_m >= params.longest_wavelength_m:
         raise UserError(f'{source}: shortest_wavelength_m must be < longest_wavelength_m')

@@ -49,7 +49,7 @@ class SegmentCollector:
     def __init__(self, n_sensors: int, fs_hz: float, f_band_hz: Tuple[float, float],
                  segment_samples: Optional[int] = None, min_speed_mps: float = 3.0,
                  keep: Optional[int] = None):
-        self.n_sensors, self.fs_hz = n_sensors, fs_hz
+        self.n_sensors, self.fs_hz, self.f_band_hz = n_sensors, fs_hz, tuple(f_band_hz)
         self.n = segment_samples or segment_samples_for(fs_hz)
         f = np.fft.rfftfreq(self.n, 1.0 / fs_hz)
         self.band = (f >= f_band_hz[0]) & (f <= f_band_hz[1])

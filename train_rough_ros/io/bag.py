@@ -248,13 +248,15 @@ class BagWriter:
     wait (a topic that went quiet), they are written anyway. Files are split at
     ``max_file_duration_s`` of log time (at the message, as rosbag2 does) or after the chunk
     that brings a file past ``max_file_bytes``. :meth:`close` finishes the last file and
-    writes ``metadata.yaml`` listing all files. Memory holds only what waits to be written.
+    writes ``metadata.yaml`` listing all files, with ``custom_data`` (strings; e.g. the
+    :mod:`~train_rough_ros.io.sensor_description`). Memory holds only what waits to be written.
     """
 
     def __init__(self, bag_dir, compression: str = 'zstd', chunk_size: int = DEFAULT_CHUNK_BYTES,
                  max_file_duration_s: Optional[float] = None,
                  max_file_bytes: Optional[int] = None,
-                 max_pending_bytes: Optional[int] = None):
+                 max_pending_bytes: Optional[int] = None,
+                 custom_data: Optional[Dict[str, str]] = None):
         if compression not in ('zstd', 'lz4', 'none', ''):
             raise UserError(f'unknown chunk compression {compression!r}: zstd, lz4 or none')
         self.bag_dir = Path(bag_dir)
@@ -267,6 +269,7 @@ class BagWriter:
             raise UserError('chunk size, file duration and file size must be > 0')
         self.max_file_bytes = max_file_bytes
         self.max_pending_bytes = max_pending_bytes or DEFAULT_PENDING_BYTES
+        self.custom_data = {'writer': 'train_rough_ros', **(custom_data or {})}
         self._store = _typestore()
         self._topics: Dict[str, _Topic] = {}
         self._schemas: Dict[str, Tuple[int, bytes]] = {}
@@ -487,7 +490,7 @@ class BagWriter:
             'compression_mode': '',
             'relative_file_paths': [f['path'] for f in self.files],
             'files': self.files,
-            'custom_data': {'writer': 'train_rough_ros'},
+            'custom_data': {str(k): str(v) for k, v in self.custom_data.items()},
             'ros_distro': 'jazzy',
         }
         with open(self.bag_dir / 'metadata.yaml', 'w', encoding='utf-8') as stream:

@@ -39,6 +39,22 @@ METHODS = ('tustin', 'tustin_prewarped')
 # The identifiable band's short end (v_max / (0.32 fs)), the prewarp fit and the L-curve's
 # band-pass all end here.
 BAND_FRACTION_OF_FS = 0.32
+ASSUMED_CUTOFF_FRACTION_OF_FS = 0.4    # the anti-alias cut-off assumed when none is described
+
+
+def band_rate_hz(fs_hz: float, cutoff_hz: Optional[float] = None) -> float:
+    """Return the rate whose fractions set the tops of the bands: ``min(fs, f_c / 0.4)``.
+
+    The band fractions (:data:`BAND_FRACTION_OF_FS`, the calibration's) were set for a sensor
+    whose anti-alias filter cuts at 0.4 fs (-3 dB); a sensor that cuts lower (a 400 Hz filter
+    sampled at 5 kHz) attenuates the top of the band, which the model does not know: the band
+    follows its cut-off ``cutoff_hz`` instead. None: 0.4 fs assumed (``fs_hz``).
+    """
+    if not cutoff_hz:
+        return fs_hz
+    return min(fs_hz, cutoff_hz / ASSUMED_CUTOFF_FRACTION_OF_FS)
+
+
 # The prewarp fit's low end: the contact and bearing modes matter above it.
 _FIT_LOW_FRACTION_OF_FS = 0.02
 

@@ -45,7 +45,7 @@ def collect_segments(stream, vehicle: Vehicle, params: EstimatorParams,
         taken = front.take()
         if collector is None:
             waiting.append(taken)
-            collector = _build(waiting, len(topics))
+            collector = _build(waiting, len(topics), params.anti_alias_cutoff_hz)
             if collector is None:
                 continue
         else:
@@ -58,7 +58,7 @@ def collect_segments(stream, vehicle: Vehicle, params: EstimatorParams,
         taken = front.take(flush=True)
         if collector is None:
             waiting.append(taken)
-            collector = _build(waiting, len(topics), force=True)
+            collector = _build(waiting, len(topics), params.anti_alias_cutoff_hz, force=True)
         elif len(taken.t_s):
             collector.push(taken.t_s, taken.accel_mps2, taken.odometry)
     if collector is None:
@@ -71,13 +71,14 @@ def collect_segments(stream, vehicle: Vehicle, params: EstimatorParams,
     return collector
 
 
-def _build(waiting, n_sensors: int, force: bool = False) -> Optional[SegmentCollector]:
+def _build(waiting, n_sensors: int, cutoff_hz: Optional[float],
+           force: bool = False) -> Optional[SegmentCollector]:
     """Make the collector once the sampling rate is known, and give it what waited."""
     t_s = np.concatenate([w.t_s for w in waiting])
     if len(t_s) < (2 if force else WARM_UP_INSTANTS):
         return None
     fs_hz = rounded_rate_hz(1.0 / float(np.median(np.diff(t_s))))
-    collector = SegmentCollector(n_sensors, fs_hz, fit_band_hz(fs_hz))
+    collector = SegmentCollector(n_sensors, fs_hz, fit_band_hz(fs_hz, cutoff_hz))
     for w in waiting:
         collector.push(w.t_s, w.accel_mps2, w.odometry)
     return collector
@@ -116,7 +117,7 @@ def _other_track(collector: SegmentCollector, result: CalibrationResult) -> Set[
     """``(segment, group)`` pairs whose track differs from the fitted one (:mod:`track_change`)."""
     monitor = TrackChangeMonitor(result.vehicle, result.track, collector.fs_hz,
                                  result.criterion.reference_cubics(result.vehicle, result.track),
-                                 fit_band_hz(collector.fs_hz),
+                                 collector.f_band_hz,
                                  segment_samples=collector.n)
     out = set()
     for i, segment in enumerate(collector.segments):

@@ -92,10 +92,12 @@ class LiveEstimator:
         self.track_watch: Optional[TrackWatch] = None
         cubics = (self.calibration_record or {}).get('spectrum_cubic_db')
         if cubics:
-            self.track_watch = TrackWatch(vehicle, self.estimator.track, fs_hz, cubics)
+            self.track_watch = TrackWatch(vehicle, self.estimator.track, fs_hz, cubics,
+                                          params.anti_alias_cutoff_hz)
         if params.calibration == 'auto':
             self.auto = AutoCalibration(vehicle, self.estimator.track, fs_hz,
-                                        lambda v, t: self.estimator.prepare_model(v, t), auto)
+                                        lambda v, t: self.estimator.prepare_model(v, t), auto,
+                                        cutoff_hz=params.anti_alias_cutoff_hz)
 
     def _start(self) -> None:
         self.estimator = RoughnessEstimator(self.vehicle, self.params, self.fs_hz,
@@ -107,11 +109,13 @@ class LiveEstimator:
                                         fade=False)
         self.consumers = BinConsumers(sorted(self.estimator.rails), self.params.bin_m,
                                       self.estimator.taps, self.estimator.shortest_m,
-                                      self.detector_params, keep_sections=False)
+                                      self.detector_params, section_m=self.params.section_m,
+                                      keep_sections=False)
         # Sleeper passing out of the bins before the detectors and the topics (as offline).
         self.support = SupportStage.for_model(
             sorted(self.estimator.rails), self.params.bin_m, self.estimator.shortest_m,
-            self.estimator.linear_model, load_track(self.params.track), keep=False, hold=False)
+            self.estimator.linear_model, load_track(self.params.track), keep=False, hold=False,
+            section_m=self.params.section_m)
 
     @property
     def levels(self) -> Dict[str, LevelMonitor]:
@@ -209,7 +213,8 @@ class LiveEstimator:
         if result.criterion is not None:
             self.track_watch = TrackWatch(result.vehicle, result.track, self.fs_hz,
                                           result.criterion.reference_cubics(result.vehicle,
-                                                                            result.track))
+                                                                            result.track),
+                                          self.params.anti_alias_cutoff_hz)
 
     def _chainage_m(self, t_s: float) -> float:
         """Return the odometry reference point's chainage at ``t_s`` (the scale known now)."""

@@ -89,7 +89,8 @@ class AutoCalibration:
 
     def __init__(self, vehicle: Vehicle, track: Optional[Track], fs_hz: float,
                  prepare: Callable[[Vehicle, Optional[Track]], FilterModel],
-                 settings: AutoSettings = AutoSettings()):
+                 settings: AutoSettings = AutoSettings(), cutoff_hz: Optional[float] = None):
+        self.cutoff_hz = cutoff_hz           # the sensors' anti-alias cut-off (fit_band_hz)
         self.given: Tuple[Vehicle, Optional[Track]] = (vehicle, track)
         self.in_use = self.given
         self.fs_hz, self.prepare, self.settings = fs_hz, prepare, settings
@@ -104,7 +105,8 @@ class AutoCalibration:
 
     def restart(self) -> None:
         """Start collecting again (a restart of the stream); a pending fit is dropped."""
-        self.collector = SegmentCollector(self.n_sensors, self.fs_hz, fit_band_hz(self.fs_hz))
+        self.collector = SegmentCollector(self.n_sensors, self.fs_hz,
+                                          fit_band_hz(self.fs_hz, self.cutoff_hz))
         self.hop_s = 0.5 * self.collector.n / self.fs_hz
         # Memory bound: the fit window's segments at the slowest speed kept.
         self.collector.keep = int(np.ceil(self.settings.window_m / (

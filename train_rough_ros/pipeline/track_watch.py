@@ -23,9 +23,9 @@ class TrackWatch:
     """Feed instants; :meth:`zones` are the recent stretches of other track (module doc)."""
 
     def __init__(self, vehicle: Vehicle, track: Optional[Track], fs_hz: float,
-                 reference_cubics: Dict[str, Sequence[float]]):
+                 reference_cubics: Dict[str, Sequence[float]], cutoff_hz: Optional[float] = None):
         self.monitor = TrackChangeMonitor(vehicle, track, fs_hz, reference_cubics,
-                                          fit_band_hz(fs_hz))
+                                          fit_band_hz(fs_hz, cutoff_hz))
         self.offsets = vehicle.wheelset_offsets_m
         self.placed: List[tuple] = []            # (wheel chainage m, WindowFit)
 

@@ -85,5 +85,10 @@ def defect_array(stamp, defect, level: int) -> DiagnosticArray:
     if defect.kind == 'void':          # voided sleepers: how many
         values['sleepers'] = defect.sleepers
         what += f', {defect.sleepers} sleeper(s)'
+    elif defect.significance == defect.significance:        # known (not NaN)
+        # How far above its background it stood, and what the background was.
+        values.update(significance=defect.significance, threshold=defect.threshold,
+                      background_m=defect.background_m)
+        what += f', {defect.significance:.1f} x its background ({defect.threshold:.1f} alerts)'
     array.status = [status(f'defect/{defect.rail}', level, what, values)]
     return array

@@ -32,14 +32,17 @@ from ..analysis.defects import detector_params_from_dict, DetectorParams
 from ..estimation.dkf import warm_up
 from ..errors import UserError
 from ..pipeline.live import EventLog, LiveEstimator
+from ..pipeline.sensor_defaults import resolve_sensor
 from ..estimation.params import EstimatorParams, params_from_dict
 from ..analysis.plausibility import IMPLAUSIBLE_EXCESS_DB
+from ..analysis.spectra import format_band
 from ..paths import default_vehicle_path
 from ..model.discretize import BAND_FRACTION_OF_FS
 from ..model.vehicle import load_vehicle, sensors_from_list
 
 NODE_NAME = 'roughness_node'
-_ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps'}
+_ESTIMATOR_SKIP = {'r_mps2_sq', 'shortest_wavelength_m', 'max_speed_mps', 'sensor_delay_s',
+                   'anti_alias_cutoff_hz'}
 _DESCRIPTIONS = {
     'calibration': 'the model: off (the files given), auto (self-calibrate on the first 500 m, '
                    're-fit every 2 km) or a calibration file (train-rough calibrate)'}
@@ -95,9 +98,14 @@ class RoughnessNode:
         node.get_logger().info(
             f'{len(vehicle.sensors)} sensors on {vehicle.name!r}; model '
             f'{params.model}, filter {params.filter}; band '
-            f'{self.live.estimator.shortest_m * 100:.1f} cm to {params.longest_wavelength_m} m; '
+            f'{format_band([self.live.estimator.shortest_m, params.longest_wavelength_m])}; '
             f'bins final ~{self._final_distance_m():.1f} m behind the leading wheelset; '
             f'calibration {params.calibration}')
+        if self.sensor['delay_s']['source'] == 'assumed':
+            node.get_logger().warning(
+                'sensor_delay_s not given: 0 s assumed (each ms of true anti-alias delay '
+                'places the roughness speed x 1 ms too far ahead); set it to the sensors\' '
+                'group delay')
 
     # ------------------------------------------------------------- parameters
     def _declare(self) -> None:
@@ -129,6 +137,12 @@ class RoughnessNode:
                             d('measurement noise (m/s^2)^2; <= 0: the Imu covariance, else '
                               'default_r_mps2_sq'))
         n.declare_parameter('shortest_wavelength_m', 0.0, d('band short end; 0: from speed'))
+        n.declare_parameter('sensor_delay_s', -1.0,
+                            d("group delay of the sensors' anti-alias filter (s); < 0: "
+                              'unknown, 0 assumed and said in /diagnostics'))
+        n.declare_parameter('anti_alias_cutoff_hz', -1.0,
+                            d("-3 dB cut-off of the sensors' anti-alias filter (Hz; the band "
+                              'ends at 0.8 of it); <= 0: 0.4 sampling_rate_hz assumed'))
         n.declare_parameter('processing_period_s', 0.05, d('how often buffered samples run'))
         n.declare_parameter('group_hold_s', 1.0, d('wait for a silent sensor this long'))
         n.declare_parameter('output_frame_id', 'track', d('header.frame_id of the bins'))
@@ -151,7 +165,13 @@ class RoughnessNode:
         if values['calibration'] is False:
             values['calibration'] = 'off'
         shortest = self.node.get_parameter('shortest_wavelength_m').value
+        delay = self.node.get_parameter('sensor_delay_s').value
+        values['sensor_delay_s'] = delay if delay >= 0 else None
+        cutoff = self.node.get_parameter('anti_alias_cutoff_hz').value
+        values['anti_alias_cutoff_hz'] = cutoff if cutoff > 0 else None
         params = params_from_dict(values, source=f'{NODE_NAME} parameters')
+        # A node has no recording to describe its sensor: the parameter, or assumed.
+        params, self.sensor = resolve_sensor(params, None)
         return replace(params, shortest_wavelength_m=shortest if shortest > 0 else None)
 
     def _detector_params(self) -> DetectorParams:
@@ -358,6 +378,9 @@ class RoughnessNode:
              if implausible else 'stopped: nothing binned' if stopped else 'running'),
             {'model': self.live.params.model, 'track': self.live.track_name,
              'filter': self.live.params.filter, **excess,
+             'sensor delay (s)': f"{self.sensor['delay_s']['value']:g} "
+                                 f"({self.sensor['delay_s']['source']})",
+             'odometry scale': est.scale_calibration_status()['status'],
              'odometry scale error': est.scale_error, 'filter resets (gaps)': est.counters.resets,
              'resets (time jumps)': h.resets_time_jump, 'bins published': h.bins_published,
              'defects': h.defects, 'latency p50 (s)': float(np.percentile(latencies, 50)),

@@ -7,8 +7,9 @@ import numpy as np
 
 from ..io import cdr
 from ..io.bag import IMU_TYPE, ODOM_TYPE, TopicData, imu_topic, write_bag
+from ..io.sensor_description import SensorDescription
 from ..io.yamlio import dump_yaml
-from .simulate import SimulationResult
+from .simulate import anti_alias_delay_s, SimulationResult
 
 
 def _write_profile_csv(path: Path, x_m: np.ndarray, left_m: np.ndarray, right_m: np.ndarray):
@@ -27,6 +28,17 @@ def _write_track_csv(path: Path, result: SimulationResult) -> None:
     table = np.column_stack([x, line.pad_stiffness_n_per_m(x), line.ballast_stiffness_n_per_m(x)])
     np.savetxt(path, table, delimiter=',', fmt=['%.4f', '%.6e', '%.6e'],
                header='chainage_m,pad_stiffness_n_per_m,ballast_stiffness_n_per_m', comments='')
+
+
+def sensor_description(result: SimulationResult) -> SensorDescription:
+    """Describe the simulated sensors as a recording does (delay, noise, filter)."""
+    sensors = result.scenario.sensors
+    return SensorDescription(
+        delay_s=round(anti_alias_delay_s(result.scenario), 9),
+        anti_alias_cutoff_hz=float(sensors.cutoff_hz),
+        noise_variance_mps2_sq=float(result.noise_variance_mps2_sq),
+        anti_alias=f'Butterworth order {sensors.aa_order} at {sensors.cutoff_hz:g} Hz',
+        source='simulator')
 
 
 def write_simulation(result: SimulationResult, bag_dir,
@@ -51,7 +63,8 @@ def write_simulation(result: SimulationResult, bag_dir,
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
-        write_bag(tmp / bag_dir.name, topics, progress)
+        write_bag(tmp / bag_dir.name, topics, progress,
+                  custom_data=sensor_description(result).to_custom_data())
         _write_truth(result, tmp / bag_dir.name / 'truth')
         if bag_dir.exists():
             bag_dir.rmdir()  # an empty folder the user made for it; anything else is refused

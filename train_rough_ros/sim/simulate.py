@@ -71,6 +71,19 @@ def _anti_alias(sensors, internal_rate_hz: float):
                          output='sos')
 
 
+def anti_alias_delay_s(scenario: Scenario) -> float:
+    """Group delay (s) of the sensors' anti-alias filter at 20 Hz (flat below ~0.1 cut-off).
+
+    What a sensor's data sheet gives as its delay, and what the estimator must be told: at
+    1 kHz with the default 400 Hz cut-off it is 1.04 ms.
+    """
+    fs = scenario.sensors.rate_hz
+    internal_hz = int(np.ceil(scenario.internal_rate_hz / fs)) * fs
+    b, a = signal.butter(scenario.sensors.aa_order, scenario.sensors.cutoff_hz, fs=internal_hz)
+    _, delay = signal.group_delay((b, a), w=[20.0], fs=internal_hz)
+    return float(delay[0]) / internal_hz
+
+
 @dataclass
 class _Motion:
     """The run on the integrator's half-step grid: time, speed and distance travelled."""

@@ -1,0 +1,90 @@
+"""Accuracy and cost of `process` at sensor rates from 500 Hz to 10 kHz (docs/rates_results.md).
+
+The `default` scenario (20 m/s, 8 sensors, rigid track) cut to `--length-m`, simulated with
+its sensors at each rate; the anti-alias filter is the simulator's 4th-order Butterworth at
+min(400 Hz, 0.4 rate), as a logger keeps one filter while its rate changes. Each bag carries
+its sensor description (delay, cut-off, noise), so the band follows the filter, not the rate.
+The simulator stops at 10 kHz (its internal step); above that the filter's cost grows with
+the rate (per-sample cost constant), which the table lets one extrapolate.
+
+    python scripts/bench_rates.py [--length-m 400] [--rates 500 1000 2000 5000 10000]
+"""
+import argparse
+from dataclasses import replace
+from pathlib import Path
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import code_state, command_line, machine, ROOT, write_document  # noqa: E402
+
+from train_rough_ros.app.process import process_bag  # noqa: E402
+from train_rough_ros.estimation.params import load_params  # noqa: E402
+from train_rough_ros.model.vehicle import load_vehicle  # noqa: E402
+from train_rough_ros.sim.output import write_simulation  # noqa: E402
+from train_rough_ros.sim.scenario import load_scenario  # noqa: E402
+from train_rough_ros.sim.simulate import simulate  # noqa: E402
+
+DOC = ROOT / 'docs' / 'rates_results.md'
+
+
+def run_rate(rate_hz: float, length_m: float, work: Path) -> dict:
+    """Simulate the scenario at ``rate_hz``, process it; the numbers of one row."""
+    scenario = load_scenario('default')
+    sensors = replace(scenario.sensors, rate_hz=rate_hz, aa_cutoff_hz=min(400.0, 0.4 * rate_hz))
+    scenario = replace(scenario, length_m=length_m, sensors=sensors,
+                       internal_rate_hz=max(scenario.internal_rate_hz, 2 * rate_hz))
+    bag = work / f'bag_{rate_hz:g}'
+    write_simulation(simulate(scenario), bag)
+    vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'manchester_coach.yaml')
+    start = time.perf_counter()
+    summary = process_bag(bag, vehicle, work / f'out_{rate_hz:g}',
+                          load_params(ROOT / 'config' / 'estimator.yaml'), figure=False)
+    wall_s = time.perf_counter() - start
+    accuracy = summary['accuracy'].values()
+    return {'rate': rate_hz, 'cutoff': sensors.cutoff_hz,
+            'band_cm': summary['identifiable_band_m'][0] * 100,
+            'correlation': min(a['correlation'] for a in accuracy),
+            'worst_db': max(a['max_abs_level_error_db'] for a in accuracy),
+            'filter_us': 1e6 * summary['filter_s'] / summary['samples'],
+            'realtime': summary['filter_realtime_factor'], 'wall_s': wall_s,
+            'delay_ms': summary['sensor']['delay_s']['value'] * 1e3,
+            'assumed': summary['sensor']['assumed']}
+
+
+def main(argv=None) -> int:
+    """Run the rates and write the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--length-m', type=float, default=400.0)
+    parser.add_argument('--rates', type=float, nargs='+',
+                        default=[500.0, 1000.0, 2000.0, 5000.0, 10000.0])
+    args = parser.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in args.rates:
+            rows.append(run_rate(rate, args.length_m, Path(tmp)))
+            print(rows[-1], file=sys.stderr, flush=True)
+    lines = [
+        '# Sampling rates: accuracy and cost of `process`', '',
+        f'Measured with `{command_line("bench_rates.py", argv)}` on {machine()}, code '
+        f'{code_state()}. The `default` scenario cut to {args.length_m:g} m (20 m/s, 8 sensors, '
+        'rigid track), its sensors at each rate behind a 4th-order Butterworth at min(400 Hz, '
+        '0.4 rate); the bag describes its sensors, so `process` assumes nothing '
+        '(`assumed` empty). Band: the short end, `v / (0.32 min(fs, f_c / 0.4))`; accuracy: '
+        'the worse rail against the truth, defect zones bridged; cost: the filter stage per '
+        'instant of 8 samples.', '',
+        '| rate (Hz) | cut-off (Hz) | delay (ms) | band from (cm) | correlation | worst band '
+        '(dB) | filter (µs per instant) | filter × real time | assumed |',
+        '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    for r in rows:
+        lines.append(f"| {r['rate']:g} | {r['cutoff']:g} | {r['delay_ms']:.3f} | "
+                     f"{r['band_cm']:.2f} | {r['correlation']:.3f} | {r['worst_db']:.2f} | "
+                     f"{r['filter_us']:.1f} | {r['realtime']:g} | "
+                     f"{', '.join(r['assumed']) or 'none'} |")
+    write_document(DOC, '\n'.join(lines) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
