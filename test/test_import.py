@@ -26,7 +26,6 @@ from train_rough_ros.sim.scenario import scenario_from_dict
 from train_rough_ros.sim.simulate import simulate
 
 RATES_HZ = (2000.0, 5000.0)
-PROCESSED = {2000.0: 'mat73', 5000.0: 'parquet'}     # besides csv: one more format per rate
 
 
 def _scenario(rate_hz: float):
@@ -84,6 +83,8 @@ def test_import_gives_the_simulators_samples(campaign, fmt, tmp_path):
     sim_custom = sim['rosbag2_bagfile_information']['custom_data']
     key = 'train_rough_ros.sensor.'
     assert custom[key + 'delay_s'] == sim_custom[key + 'delay_s']
+    cutoff = key + 'anti_alias_cutoff_hz'
+    assert float(custom[cutoff]) == float(sim_custom[cutoff])
     assert custom[key + 'anti_alias'] == sim_custom[key + 'anti_alias']
     assert float(custom[key + 'noise_variance_mps2_sq']) == pytest.approx(
         float(sim_custom[key + 'noise_variance_mps2_sq']), rel=1e-12)
@@ -95,9 +96,8 @@ def test_process_gives_the_same_roughness(campaign, tmp_path):
     from train_rough_ros.estimation.params import load_params
     vehicle = load_vehicle(VEHICLES / 'manchester_coach.yaml')
     params = load_params(ROOT / 'config' / 'estimator.yaml')
-    rate = campaign['result'].scenario.sensors.rate_hz
     bags = {'sim': campaign['bag']}
-    for fmt in ('csv', PROCESSED[rate]):
+    for fmt in EXPORT_FORMATS:             # every format, at both rates
         bags[fmt] = tmp_path / f'bag_{fmt}'
         _import(campaign['files'][fmt], campaign['mapping'], bags[fmt])
     tables, summaries = {}, {}
@@ -110,8 +110,10 @@ def test_process_gives_the_same_roughness(campaign, tmp_path):
     for name in bags:
         assert tables[name].shape == tables['sim'].shape, name
         assert np.allclose(tables[name], tables['sim'], rtol=1e-9, atol=1e-15), name
-        assert summaries[name]['sensor']['delay_s']['value'] == \
-            summaries['sim']['sensor']['delay_s']['value']
+        for key in ('delay_s', 'anti_alias_cutoff_hz'):
+            assert summaries[name]['sensor'][key]['value'] == \
+                summaries['sim']['sensor'][key]['value'], (name, key)
+        assert summaries[name]['sensor']['assumed'] == [], name
 
 
 def test_another_library_reads_the_imported_bag(campaign, tmp_path):

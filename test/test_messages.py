@@ -89,6 +89,13 @@ def test_band_and_section_length_are_the_same_in_every_output(tmp_path, capsys):
     assert f'band {band},' in out and 'sections of 40 m' in out
     report = (tmp_path / 'file' / 'report.html').read_text()
     assert band in report and '40 m, 1/3-octave bands 8 cm to 1 m' in report
+    # Each alert with how far above its background it stood (defects.csv and the report).
+    defects = np.genfromtxt(tmp_path / 'file' / 'defects.csv', delimiter=',', names=True,
+                            dtype=None, encoding='utf-8')
+    assert np.all(defects['significance'] >= defects['threshold'])
+    assert np.allclose(defects['background_m'] * defects['significance'], defects['depth_m'],
+                       rtol=0.01)
+    assert f"{float(np.atleast_1d(defects['significance'])[0]):.1f} x (" in report
     # The command line replaces the file's value.
     summary, out, _ = _process(capsys, BAG, tmp_path / 'cli', COACH, '--params', str(params),
                                '--section-m', '60')

@@ -55,6 +55,18 @@ def _more(rows, shown: int, name: str) -> str:
             'shown).</p>' if more > 0 else '')
 
 
+def _background_text(row) -> str:
+    """``12.5 x (5.2; 0.024 mm)``: how far above its background the alert stood."""
+    try:
+        z, threshold, background = (float(row.get(k) or 'nan') for k in
+                                    ('significance', 'threshold', 'background_m'))
+    except ValueError:
+        return ''
+    if z != z:                                     # not in the file (a void, an older file)
+        return ''
+    return f'{z:.1f} x ({threshold:.1f}; {background * 1e3:.3f} mm)'
+
+
 def _defects_part(out_dir: Path, summary) -> str:
     path = out_dir / 'defects.csv'
     rows = read_rows(path, required=('rail', 'kind'), numeric=DEFECT_NUMBERS) \
@@ -65,8 +77,9 @@ def _defects_part(out_dir: Path, summary) -> str:
     severe_depth = summary.get('detector', {}).get('severe_depth_m', 0.5e-3)
     shown = rows[:MAX_TABLE_ROWS]
     cells = [[f"{r['chainage_m']:.2f}", r['rail'], r['kind'], f"{r['depth_m'] * 1e3:.3f}",
-              f"{r['length_m']:.2f}", f"{r['score']:.2f}"] for r in shown]
-    part += _table(['chainage (m)', 'rail', 'kind', 'depth (mm)', 'length (m)', 'score'],
+              f"{r['length_m']:.2f}", f"{r['score']:.2f}", _background_text(r)] for r in shown]
+    part += _table(['chainage (m)', 'rail', 'kind', 'depth (mm)', 'length (m)', 'score',
+                    'above its background (alerts at; background depth)'],
                    cells, table_id='defects',
                    row_class=lambda i: 'severe' if shown[i]['depth_m'] >= severe_depth else '')
     part += _more(rows, len(shown), 'defects.csv')
