@@ -46,7 +46,6 @@ varying8_nozone and varying8_noballast (varying8 without the stiff zone / the ra
 import argparse
 import contextlib
 from dataclasses import dataclass, replace
-import datetime
 import hashlib
 import io
 import json
@@ -55,10 +54,10 @@ import shutil
 import subprocess
 import sys
 import time
-import traceback
 from typing import Dict, List, Optional, Tuple
 
-from bench_common import code_state, command_line, machine as machine_text, write_document
+from bench_common import (code_state, command_line, document_head, error_line,
+                          markdown_table, write_document)
 
 from train_rough_ros.app.process import process_bag
 from train_rough_ros.estimation.params import params_from_dict
@@ -382,12 +381,6 @@ def table_row(run: str, record: Dict) -> List[str]:
                f"{record['calibration_s']:.1f}", verdict])
 
 
-def markdown_table(rows: List[List[str]]) -> List[str]:
-    """Return ``rows`` under :data:`HEADER` as markdown table lines."""
-    lines = ['| ' + ' | '.join(HEADER) + ' |', '|' + ' --- |' * len(HEADER)]
-    return lines + ['| ' + ' | '.join(row) + ' |' for row in rows]
-
-
 # --- the whole benchmark ----------------------------------------------------------------------
 
 def bench_run(work: Path, run: str, case_names: Optional[List[str]]) -> List[Dict]:
@@ -395,7 +388,7 @@ def bench_run(work: Path, run: str, case_names: Optional[List[str]]) -> List[Dic
     try:
         bag, scenario, vehicle = simulated_bag(work, run)
     except Exception as exc:            # reported in the table, the other runs go on
-        return [{'case': '(simulation)', 'error': _error(exc, work / 'runs' / run)}]
+        return [{'case': '(simulation)', 'error': error_line(exc, work / 'runs' / run)}]
     bars = {**RUNS, **EXTRA_RUNS}[run][1]
     track_type = 'rigid' if scenario.track is None else 'ballasted'
     variation = scenario.track_variation
@@ -407,7 +400,7 @@ def bench_run(work: Path, run: str, case_names: Optional[List[str]]) -> List[Dic
         try:
             record = run_case(bag, work / 'runs' / run, case, vehicle, scenario.track, bars)
         except Exception as exc:        # reported in the table, the other cases go on
-            records.append({'case': case.name, 'error': _error(exc, work / 'runs' / run)})
+            records.append({'case': case.name, 'error': error_line(exc, work / 'runs' / run)})
             say(f"{run}: {case.name}: ERROR {records[-1]['error']}")
             continue
         record['failures'] = failures(record, bars, track_type, zones)
@@ -415,14 +408,6 @@ def bench_run(work: Path, run: str, case_names: Optional[List[str]]) -> List[Dic
         say(f"{run}: {case.name}: {'PASS' if not record['failures'] else 'FAIL'} "
             f'({time.perf_counter() - t0:.0f} s)')
     return records
-
-
-def _error(exc: Exception, folder: Path) -> str:
-    """One line for the table; the traceback goes to ``folder/errors.log``."""
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / 'errors.log', 'a', encoding='utf-8') as stream:
-        stream.write(traceback.format_exc() + '\n')
-    return f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
 
 
 def time_calibrate(work: Path) -> Dict:
@@ -489,17 +474,15 @@ def document(results: Dict[str, List[Dict]], timing: Optional[Dict], command: st
              code: str) -> str:
     """Return the markdown file: command, date, machine, table, failures, timings."""
     rows = [table_row(run, r) for run, records in results.items() for r in records]
-    machine = machine_text()
     process_s = [r['total_s'] for r in results.get('rigid8', [])
                  if r.get('case') == 'exact' and 'error' not in r]
-    lines = ['# Self-calibration: the filter given wrong files, before -> after (issue #12)', '',
-             f'Reproduce: `{command}`', '',
-             f"Measured {datetime.date.today().isoformat()} on {machine}, code at {code}.", '',
-             'How to read it: see the docstring of `scripts/bench_calibration.py`. Cells are '
-             'before -> after calibration; worst band = largest |1/3-octave level error| '
-             '(defect zones bridged); corr = correlation outside the defects; f/t = value '
-             'given (before) or found (after) over the simulator\'s.', '']
-    lines += markdown_table(rows)
+    lines = document_head('Self-calibration: the filter given wrong files, before -> after '
+                          '(issue #12)', command, code)
+    lines += ['How to read it: see the docstring of `scripts/bench_calibration.py`. Cells are '
+              'before -> after calibration; worst band = largest |1/3-octave level error| '
+              '(defect zones bridged); corr = correlation outside the defects; f/t = value '
+              'given (before) or found (after) over the simulator\'s.', '']
+    lines += markdown_table(HEADER, rows)
     lines += ['', '## Cases that miss the bars', ''] + failure_lines(results)
     lines += ['', '## Exact files: largest band change made by calibration', '']
     lines += exact_lines(results)

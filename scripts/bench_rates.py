@@ -18,13 +18,13 @@ from pathlib import Path
 import shutil
 import sys
 import tempfile
-import time
 
 import numpy as np
 from scipy import signal
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_common import code_state, command_line, machine, ROOT, write_document  # noqa: E402
+from bench_common import (code_state, command_line, document_head, markdown_table,  # noqa: E402
+                          ROOT, write_document)
 
 from train_rough_ros.app.process import process_bag  # noqa: E402
 from train_rough_ros.io import cdr  # noqa: E402
@@ -72,17 +72,15 @@ def upsampled(result, bag: Path, rate_hz: float) -> Path:
 def row(bag: Path, rate_hz: float, cutoff_hz: float, work: Path) -> dict:
     """Process ``bag``; the numbers of one row."""
     vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'manchester_coach.yaml')
-    start = time.perf_counter()
     summary = process_bag(bag, vehicle, work / f'out_{rate_hz:g}',
                           load_params(ROOT / 'config' / 'estimator.yaml'), figure=False)
-    wall_s = time.perf_counter() - start
     accuracy = summary['accuracy'].values()
     return {'rate': rate_hz, 'cutoff': cutoff_hz,
             'band_cm': summary['identifiable_band_m'][0] * 100,
             'correlation': min(a['correlation'] for a in accuracy),
             'worst_db': max(a['max_abs_level_error_db'] for a in accuracy),
             'filter_us': 1e6 * summary['filter_s'] / summary['samples'],
-            'realtime': summary['filter_realtime_factor'], 'wall_s': wall_s,
+            'realtime': summary['filter_realtime_factor'],
             'delay_ms': summary['sensor']['delay_s']['value'] * 1e3,
             'assumed': summary['sensor']['assumed']}
 
@@ -108,24 +106,22 @@ def main(argv=None) -> int:
                             Path(tmp)))
             rows[-1]['rate_text'] = f'{args.upsampled_hz:g} (from {rate:g})'
             print(rows[-1], file=sys.stderr, flush=True)
-    lines = [
-        '# Sampling rates: accuracy and cost of `process`', '',
-        f'Measured with `{command_line("bench_rates.py", argv)}` on {machine()}, code '
-        f'{code_state()}. The `default` scenario cut to {args.length_m:g} m (20 m/s, 8 sensors, '
-        'rigid track), its sensors at each rate behind a 4th-order Butterworth at min(400 Hz, '
-        '0.4 rate); the bag describes its sensors, so `process` assumes nothing '
-        '(`assumed` empty). Band: the short end, `v / (0.32 min(fs, f_c / 0.4))`; accuracy: '
-        'the worse rail against the truth, defect zones bridged; cost: the filter stage per '
-        'instant of 8 samples.', '',
-        '| rate (Hz) | cut-off (Hz) | delay (ms) | band from (cm) | correlation | worst band '
-        '(dB) | filter (µs per instant) | filter × real time | assumed |',
-        '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
-    for r in rows:
-        rate = r.get('rate_text') or f"{r['rate']:g}"
-        lines.append(f"| {rate} | {r['cutoff']:g} | {r['delay_ms']:.3f} | "
-                     f"{r['band_cm']:.2f} | {r['correlation']:.3f} | {r['worst_db']:.2f} | "
-                     f"{r['filter_us']:.1f} | {r['realtime']:g} | "
-                     f"{', '.join(r['assumed']) or 'none'} |")
+    lines = document_head('Sampling rates: accuracy and cost of `process`',
+                          command_line('bench_rates.py', argv), code_state())
+    lines += [f'The `default` scenario cut to {args.length_m:g} m (20 m/s, 8 sensors, rigid '
+              'track), its sensors at each rate behind a 4th-order Butterworth at min(400 Hz, '
+              '0.4 rate); the bag describes its sensors, so `process` assumes nothing '
+              '(`assumed` empty). Band: the short end, `v / (0.32 min(fs, f_c / 0.4))`; '
+              'accuracy: the worse rail against the truth, defect zones bridged; cost: the '
+              'filter stage per instant of 8 samples (with its set-up, which weighs on the '
+              'short 500 Hz run).', '']
+    header = ['rate (Hz)', 'cut-off (Hz)', 'delay (ms)', 'band from (cm)', 'correlation',
+              'worst band (dB)', 'filter (µs per instant)', 'filter × real time', 'assumed']
+    lines += markdown_table(header, [
+        [r.get('rate_text') or f"{r['rate']:g}", f"{r['cutoff']:g}", f"{r['delay_ms']:.3f}",
+         f"{r['band_cm']:.2f}", f"{r['correlation']:.3f}", f"{r['worst_db']:.2f}",
+         f"{r['filter_us']:.1f}", f"{r['realtime']:g}", ', '.join(r['assumed']) or 'none']
+        for r in rows])
     write_document(DOC, '\n'.join(lines) + '\n')
     return 0
 

@@ -52,7 +52,6 @@ exact flag would leave) and what calibration moved.
 import argparse
 import contextlib
 from dataclasses import dataclass, replace
-import datetime
 import hashlib
 import io
 import json
@@ -62,10 +61,10 @@ import shutil
 import subprocess
 import sys
 import time
-import traceback
 from typing import Callable, Dict, List, Optional
 
-from bench_common import code_state, command_line, machine as machine_text, write_document
+from bench_common import (code_state, command_line, document_head, error_line,
+                          markdown_table, write_document)
 from unittest import mock
 
 from train_rough_ros.analysis.defects import defect_zones, read_defects_csv
@@ -222,7 +221,7 @@ def bench_run(work: Path, run: str, reuse: List[Path]) -> Dict[str, Dict]:
     try:
         bag = simulated_bag(work, run, reuse)
     except Exception as exc:            # reported in the table, the other runs go on
-        return {'(simulation)': {'error': _error(exc, work / 'runs' / run)}}
+        return {'(simulation)': {'error': error_line(exc, work / 'runs' / run)}}
     out = {}
     truth = Truth(bag)
     for variant, (stage, calibration) in VARIANTS.items():
@@ -235,7 +234,7 @@ def bench_run(work: Path, run: str, reuse: List[Path]) -> Dict[str, Dict]:
             out[variant]['recall'] = truth.recall(summary)
             out[variant]['outside_zones'] = truth.outside_zones(folder, summary)
         except Exception as exc:        # reported in the table, the other variants go on
-            out[variant] = {'error': _error(exc, work / 'runs' / run)}
+            out[variant] = {'error': error_line(exc, work / 'runs' / run)}
         say(f'{run}: {variant}: {time.perf_counter() - t0:.0f} s')
     return out
 
@@ -292,14 +291,6 @@ class Truth:
         shortest, longest = summary['identifiable_band_m']
         return {rail: acc['max_abs_level_error_db'] for rail, acc in
                 compare(grid, self.profile, shortest, longest, exclude=known).items()}
-
-
-def _error(exc: Exception, folder: Path) -> str:
-    """One line for the table; the traceback goes to ``folder/errors.log``."""
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / 'errors.log', 'a', encoding='utf-8') as stream:
-        stream.write(traceback.format_exc() + '\n')
-    return f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
 
 
 # --- the bars ---------------------------------------------------------------------------------
@@ -442,12 +433,6 @@ def table_row(run: str, variant: str, record: Dict, results: Dict) -> List[str]:
     return ([run, variant] + _band_cells(record)
             + [corr, _spacing_cell(record), _line_cell(record), recall,
                str(d['false_alarms']), change, verdict])
-
-
-def markdown_table(rows: List[List[str]]) -> List[str]:
-    """Return ``rows`` under :data:`HEADER` as markdown table lines."""
-    lines = ['| ' + ' | '.join(HEADER) + ' |', '|' + ' --- |' * len(HEADER)]
-    return lines + ['| ' + ' | '.join(row) + ' |' for row in rows]
 
 
 def failure_lines(results: Dict) -> List[str]:
@@ -606,15 +591,13 @@ def document(results: Dict, extra: List[str], command: str, code: str) -> str:
     """Return the markdown file: command, date, machine, table, failures, line errors."""
     rows = [table_row(run, variant, r, results) for run, variants in results.items()
             for variant, r in variants.items()]
-    machine = machine_text()
-    lines = ['# Sleeper passing: the roughness before and after the support stage (issue #15)',
-             '', f'Reproduce: `{command}`', '',
-             f'Measured {datetime.date.today().isoformat()} on {machine}, code at {code}.', '',
-             'How to read it: see the docstring of `scripts/bench_sleepers.py`. Band cells: '
-             '1/3-octave level error vs the rail truth (dB, defect zones bridged, outside '
-             'flagged track changes where a calibrated run flags some), left / right; '
-             'line: worst section\'s support line error outside flagged sections [flagged].', '']
-    lines += markdown_table(rows)
+    lines = document_head('Sleeper passing: the roughness before and after the support stage '
+                          '(issue #15)', command, code)
+    lines += ['How to read it: see the docstring of `scripts/bench_sleepers.py`. Band cells: '
+              '1/3-octave level error vs the rail truth (dB, defect zones bridged, outside '
+              'flagged track changes where a calibrated run flags some), left / right; '
+              'line: worst section\'s support line error outside flagged sections [flagged].', '']
+    lines += markdown_table(HEADER, rows)
     lines += ['', '## Variants that miss the bars', ''] + failure_lines(results)
     lines += ['', '## Support line error per section (after --calibrate; dB, * flagged)', '']
     lines += support_lines(results)

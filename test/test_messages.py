@@ -109,3 +109,27 @@ def test_a_bad_section_length_is_one_line(tmp_path, capsys, value, message):
                  '--quiet', '--section-m', value])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_calibration_and_tune_follow_the_described_cut_off(tmp_path):
+    """A sensor filtered at 200 Hz (sampled at 1 kHz): every fit band ends below its cut-off."""
+    from train_rough_ros.app.process import open_recording
+    from train_rough_ros.estimation.params import EstimatorParams
+    from train_rough_ros.model.vehicle import load_vehicle
+    from train_rough_ros.pipeline.calibration_pass import collect_segments
+    from train_rough_ros.pipeline.sensor_defaults import for_recording
+    bag = tmp_path / 'bag'
+    shutil.copytree(BAG, bag)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    meta['rosbag2_bagfile_information']['custom_data'][
+        'train_rough_ros.sensor.anti_alias_cutoff_hz'] = '200.0'
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(meta))
+    vehicle = load_vehicle(COACH)
+    params, record = for_recording(EstimatorParams(), bag)
+    assert params.anti_alias_cutoff_hz == 200.0
+    assert record['anti_alias_cutoff_hz']['source'] == 'recording (simulator)'
+    collector = collect_segments(open_recording(bag, vehicle), vehicle, params, 60.0)
+    assert collector.f_band_hz[1] == pytest.approx(0.3 * 200.0 / 0.4)     # 150 Hz, not 300
+    given, _ = for_recording(EstimatorParams(), BAG)
+    plain = collect_segments(open_recording(BAG, vehicle), vehicle, given, 60.0)
+    assert plain.f_band_hz[1] == pytest.approx(300.0)

@@ -124,11 +124,13 @@ def _cmd_calibrate(args) -> int:
     from ..model.track_file import load_track
     from ..model.vehicle import load_vehicle
     from ..pipeline.calibration_pass import calibrate_recording
+    from ..pipeline.sensor_defaults import for_recording
     if not args.length_m > 0:
         raise UserError(f'--length-m: must be > 0, got {args.length_m:g}')
     vehicle = load_vehicle(args.vehicle)
     track = load_track(args.track)
-    params = _load_params(args.params)
+    # The fit's band follows the sensor's cut-off, as process's does.
+    params, _ = for_recording(_load_params(args.params), args.bag)
     start = time.perf_counter()
     result = calibrate_recording(open_recording(Path(args.bag), vehicle), vehicle, track,
                                  params, length_m=args.length_m, track_choice=args.track_type,

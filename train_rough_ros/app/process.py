@@ -32,10 +32,9 @@ from ..estimation.estimator import shortest_wavelength_m
 from ..estimation.params import EstimatorParams
 from ..io.bag import imu_topic, ODOM_TYPE
 from ..io.mcap_stream import BagStream
-from ..io.sensor_description import read_sensor_description
 from ..model.vehicle import Vehicle
 from ..pipeline.offline import first_pass
-from ..pipeline.sensor_defaults import resolve_sensor
+from ..pipeline.sensor_defaults import for_recording
 
 ODOM_TOPIC = '/odom'
 
@@ -82,8 +81,8 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
                 section_m: Optional[float] = None) -> Dict:
     """Run the estimator over a recording and write the outputs; returns the summary.
 
-    ``section_m`` replaces ``params.section_m``. The sensor's delay and noise come from the
-    parameters, the data or the recording's description, else are assumed and said
+    ``section_m`` replaces ``params.section_m``. The sensor's delay, cut-off and noise come
+    from the parameters, the data or the recording's description, else are assumed and said
     (:mod:`~train_rough_ros.pipeline.sensor_defaults`).
     """
     # One-time start-up, like the imports: numba loads the compiled filter loop (~0.2 s).
@@ -96,7 +95,7 @@ def process_bag(bag_dir, vehicle: Vehicle, out_dir, params: EstimatorParams,
     stream = open_recording(bag_dir, vehicle)
     if section_m is not None:
         params = replace(params, section_m=float(section_m))
-    params, sensor = resolve_sensor(params, read_sensor_description(bag_dir))
+    params, sensor = for_recording(params, bag_dir)
     tmp = out_dir.with_name(out_dir.name + '.partial')
     if tmp.exists():
         shutil.rmtree(tmp)

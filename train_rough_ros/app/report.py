@@ -177,6 +177,7 @@ def _scale_fact(summary) -> tuple:
 def _facts(summary) -> list:
     """List the summary table's (item, value) rows."""
     band = summary.get('identifiable_band_m', [0, 0])
+    sections = summary.get('sections', {})
     facts = [
         ('data', f"{summary.get('duration_s', 0):.1f} s, {summary.get('samples', 0)} samples "
                  f"x {summary.get('sensors', 0)} sensors"),
@@ -185,13 +186,11 @@ def _facts(summary) -> list:
         ('model / filter', f"{summary.get('model')} ({summary.get('model_states')} states, "
                            f"{summary.get('track', 'rigid')} track), {summary.get('filter')}"),
         ('identifiable band', format_band(band)),
+        ('sections', f"{sections.get('section_m', 100):g} m, 1/3-octave bands "
+                     f"{format_section_bands(sections.get('bands_m', []))}"),
         _scale_fact(summary),
         ('defects found', str(summary.get('defects_found', 0))),
     ]
-    sections_bands = summary.get('sections', {}).get('bands_m', [])
-    facts.insert(4, ('sections', f"{summary.get('sections', {}).get('section_m', 100):g} m, "
-                                 f"1/3-octave bands {format_section_bands(sections_bands)}"))
-    sections = summary.get('sections', {})
     for rail, count in sections.get('sections_exceeding_iso3095', {}).items():
         facts.append((f'{rail} rail: sections above ISO 3095',
                       f"{count} of {sections.get('section_m', 0):g} m"))

@@ -5,7 +5,8 @@ plots the residual norm ``||y - C x - D p||`` (how well the data are explained) 
 roughness norm ``||r||`` of the band-passed estimate (how large the solution is). Small
 ``Q_p`` over-smooths (large residual), large ``Q_p`` fits noise (large roughness). Here the
 band-limiting removes the noise the filter fits at large ``Q_p`` (it lies above
-``BAND_FRACTION_OF_FS`` = 0.32 fs, where the model ends), so past the corner the curve is
+``BAND_FRACTION_OF_FS`` = 0.32 fs, lower under a lower anti-alias cut-off: ``band_rate_hz``,
+where the model ends), so past the corner the curve is
 flat: the roughness has converged. The corner (largest
 curvature in log-log coordinates) is reported; the proposal is the smallest ``Q_p`` whose
 roughness norm is within 1 % of the plateau, i.e. just past the corner.
@@ -23,7 +24,8 @@ from ..estimation.frontend import FrontEnd
 from ..estimation.params import EstimatorParams
 from ..estimation.preprocess import BiasRemover
 from ..io.bag import imu_topic
-from ..model.discretize import BAND_FRACTION_OF_FS
+from ..model.discretize import BAND_FRACTION_OF_FS, band_rate_hz
+from ..pipeline.sensor_defaults import for_recording
 from ..model.vehicle import Vehicle
 from .process import open_recording
 
@@ -33,11 +35,13 @@ def l_curve(bag_dir, vehicle: Vehicle, params: EstimatorParams, q_p_values=None,
             progress: Optional[Callable[[float], None]] = None) -> Dict:
     """Residual and roughness norms over ``q_p_values``; returns them and the corner."""
     q_p_values = np.geomspace(1e-15, 1e-8, 15) if q_p_values is None else np.asarray(q_p_values)
+    params, _ = for_recording(params, bag_dir)     # the sensor's cut-off and noise, as process
     t_s, table, speed = _complete_samples(Path(bag_dir), vehicle, params, max_samples)
     fs_hz = 1.0 / float(np.median(np.diff(t_s)))
     y = BiasRemover(table.shape[1], params.bias_time_constant_s, fs_hz).apply(table)
     skip = int(2 * fs_hz)           # start-up of bias removal and filter
-    band = [max(speed / params.longest_wavelength_m, 0.5), BAND_FRACTION_OF_FS * fs_hz]
+    band = [max(speed / params.longest_wavelength_m, 0.5),
+            BAND_FRACTION_OF_FS * band_rate_hz(fs_hz, params.anti_alias_cutoff_hz)]
     sos = signal.butter(4, band, 'bandpass', fs=fs_hz, output='sos')
     residual, roughness = [], []
     for i, q_p in enumerate(q_p_values):

@@ -1,12 +1,13 @@
-"""What a recording says about its sensors: anti-alias delay and noise, and who said it.
+"""What a recording says about its sensors: anti-alias delay, cut-off, noise, who said it.
 
-The estimator needs two numbers no ROS message carries: the group delay of the sensors'
-anti-alias filter (it shifts every sample along the track by ``speed * delay``) and, when
-the Imu messages carry no covariance, the noise variance. A recording that knows them
-(``simulate`` from its sensor model, ``import`` from the mapping file) writes them into its
+The estimator needs numbers no ROS message carries: the group delay of the sensors'
+anti-alias filter (it shifts every sample along the track by ``speed * delay``), its cut-off
+(the band ends below it) and, when the Imu messages carry no covariance, the noise variance.
+A recording that knows them (``simulate`` from its sensor model, ``import`` from the mapping
+file) writes them into its
 ``metadata.yaml`` under ``custom_data`` (rosbag2's place for a recording's own data,
 ``ros2 bag record --custom-data``), as strings under the keys of :data:`KEYS`. Anything it
-does not say is left to the parameters or reported as assumed (``app/sensor_defaults``).
+does not say is left to the parameters or reported as assumed (``pipeline/sensor_defaults``).
 """
 from dataclasses import dataclass
 import math
@@ -60,9 +61,11 @@ class SensorDescription:
                 number = None if text is None else float(text)
             except (TypeError, ValueError):
                 number = None
-            # A value the estimator cannot use is no description of that value.
-            values[key] = number if number is not None and math.isfinite(number) \
-                and number >= 0 else None
+            # A value the estimator cannot use is no description of that value (a delay may
+            # be 0; a cut-off or a noise variance of 0 says nothing).
+            usable = number is not None and math.isfinite(number) and (
+                number > 0 or (number == 0 and key == 'delay_s'))
+            values[key] = number if usable else None
         return cls(anti_alias=str(data.get(PREFIX + 'anti_alias', '')),
                    source=str(data.get(PREFIX + 'source', '')), **values)
 

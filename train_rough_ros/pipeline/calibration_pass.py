@@ -84,17 +84,28 @@ def _build(waiting, n_sensors: int, cutoff_hz: Optional[float],
     return collector
 
 
+def recording_spectra(stream, vehicle: Vehicle, params: EstimatorParams, length_m: float,
+                      progress: Optional[Callable[[float], None]] = None):
+    """Collect the first ``length_m``'s segments; each wheelset's trimmed cross-spectra.
+
+    Returns the collector, the sensor groups (by wheelset), the spectra and the sensors' noise
+    PSD ``2 R / fs`` ((m/s^2)^2/Hz): what the calibration and the model check judge.
+    """
+    collector = collect_segments(stream, vehicle, params, length_m, progress)
+    groups = list(groups_by_wheelset([s.wheelset for s in vehicle.sensors]).values())
+    spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
+                                    collector.window_power)
+    return collector, groups, spectra, 2.0 * collector.noise_variance_mps2_sq / collector.fs_hz
+
+
 def calibrate_recording(stream, vehicle: Vehicle, track: Optional[Track],
                         params: EstimatorParams, *, length_m: float = CALIBRATION_LENGTH_M,
                         track_choice: str = 'auto',
                         progress: Optional[Callable[[float], None]] = None
                         ) -> CalibrationResult:
     """Collect the first ``length_m`` of the recording and fit the model to it."""
-    collector = collect_segments(stream, vehicle, params, length_m, progress)
-    groups = list(groups_by_wheelset([s.wheelset for s in vehicle.sensors]).values())
-    spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
-                                    collector.window_power)
-    noise_psd = 2.0 * collector.noise_variance_mps2_sq / collector.fs_hz
+    collector, groups, spectra, noise_psd = recording_spectra(stream, vehicle, params,
+                                                              length_m, progress)
     result = calibrate(spectra, collector.f_hz, vehicle, track, track_choice=track_choice,
                        noise_psd=noise_psd)
     other = _other_track(collector, result) if result.applied else set()

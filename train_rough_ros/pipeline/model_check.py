@@ -24,11 +24,10 @@ from typing import Dict, List, Optional
 from ..estimation.model_calibration import (MIN_SEGMENTS, MIN_SNR_DB, signal_to_noise_db,
                                             SpectralCriterion)
 from ..estimation.params import EstimatorParams
-from ..estimation.spectral import groups_by_wheelset, trimmed_cross_spectra
 from ..model.linear import Track
 from ..model.track_file import load_track
 from ..model.vehicle import Vehicle
-from .calibration_pass import collect_segments
+from .calibration_pass import recording_spectra
 
 MODEL_CHECK_LENGTH_M = 500.0
 TYPE_RATIO = 0.5
@@ -43,13 +42,9 @@ def check_model(stream, vehicle: Vehicle, track: Optional[Track], params: Estima
     of the given model and of the other track type (dB), the ``verdict`` (``ok``,
     ``track type`` or ``shape``) and the metres used.
     """
-    collector = collect_segments(stream, vehicle, params, length_m)
-    groups = list(groups_by_wheelset([s.wheelset for s in vehicle.sensors]).values())
-    spectra = trimmed_cross_spectra(collector.segments, groups, collector.fs_hz,
-                                    collector.window_power)
+    collector, _, spectra, noise_psd = recording_spectra(stream, vehicle, params, length_m)
     record = {'checked': False, 'length_m': round(collector.distance_m(), 1)}
-    snr_db = signal_to_noise_db(spectra, 2.0 * collector.noise_variance_mps2_sq /
-                                collector.fs_hz)
+    snr_db = signal_to_noise_db(spectra, noise_psd)
     if len(collector.segments) < MIN_SEGMENTS or not spectra:
         return {**record, 'reason': f'{len(collector.segments)} usable segments (need '
                                     f'{MIN_SEGMENTS}, ~200 m at speed)'}

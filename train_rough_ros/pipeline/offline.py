@@ -191,11 +191,10 @@ def live_bins(stream, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
     Returns ``{'bins': {rail: Bins}, 'defects': [...]}``, everything the
     :class:`~train_rough_ros.pipeline.live.LiveEstimator` hands out, flushed at the end.
     """
-    from ..io.sensor_description import read_sensor_description
     from .live import LiveEstimator
-    from .sensor_defaults import resolve_sensor
+    from .sensor_defaults import for_recording
     # The recording's sensor description, as process uses it (a node is told by parameters).
-    params, _ = resolve_sensor(params, read_sensor_description(stream.path))
+    params, _ = for_recording(params, stream.path)
     live = LiveEstimator(vehicle, params, fs_hz, max_speed_mps=max_speed_mps,
                          detector=detector)
     topics = [imu_topic(s.name) for s in vehicle.sensors]

@@ -14,11 +14,20 @@ from dataclasses import replace
 from typing import Dict, Optional, Tuple
 
 from ..estimation.params import EstimatorParams
-from ..io.sensor_description import SensorDescription
+from ..io.sensor_description import read_sensor_description, SensorDescription
 from ..model.discretize import ASSUMED_CUTOFF_FRACTION_OF_FS
 
 ASSUMED_DELAY_S = 0.0     # no correction: the honest choice when the sensor is unknown
 NAMES = ('delay_s', 'anti_alias_cutoff_hz', 'noise_variance_mps2_sq')
+# parameter <- description field, and the value assumed when neither gives it (a cut-off
+# None is 0.4 fs, known once the rate is: completed()).
+_DESCRIBED = (('sensor_delay_s', 'delay_s', ASSUMED_DELAY_S),
+              ('anti_alias_cutoff_hz', 'anti_alias_cutoff_hz', None))
+
+
+def for_recording(params: EstimatorParams, recording) -> Tuple[EstimatorParams, Dict]:
+    """:func:`resolve_sensor` with the description of ``recording`` (a bag path), if any."""
+    return resolve_sensor(params, read_sensor_description(recording))
 
 
 def resolve_sensor(params: EstimatorParams, description: Optional[SensorDescription]
@@ -28,35 +37,29 @@ def resolve_sensor(params: EstimatorParams, description: Optional[SensorDescript
     ``sensor_delay_s`` None: the description's delay, else :data:`ASSUMED_DELAY_S`.
     ``anti_alias_cutoff_hz`` None: the description's, else left None (0.4 fs assumed, known
     once the rate is: :func:`completed`). The noise: ``r_mps2_sq`` if given; else the Imu
-    covariance (known only once the data are read); else the description's variance, which
-    replaces ``default_r_mps2_sq``; else that default, assumed.
+    covariance (known only once the data are read: :func:`completed`); else the
+    description's variance, which replaces ``default_r_mps2_sq``; else that default, assumed.
+    The record's noise entry is that last fallback until :func:`completed`.
     """
     given = description or SensorDescription()
     described = f'recording ({given.source or "sensor description"})'
     record = {'description': _described(description)}
-    if params.sensor_delay_s is not None:
-        delay, source = params.sensor_delay_s, 'parameters'
-    elif given.delay_s is not None:
-        delay, source = given.delay_s, described
-    else:
-        delay, source = ASSUMED_DELAY_S, 'assumed'
-    record['delay_s'] = {'value': delay, 'source': source}
-    params = replace(params, sensor_delay_s=delay)
-    if params.anti_alias_cutoff_hz is not None:
-        record['anti_alias_cutoff_hz'] = {'value': params.anti_alias_cutoff_hz,
-                                          'source': 'parameters'}
-    elif given.anti_alias_cutoff_hz is not None:
-        params = replace(params, anti_alias_cutoff_hz=given.anti_alias_cutoff_hz)
-        record['anti_alias_cutoff_hz'] = {'value': given.anti_alias_cutoff_hz,
-                                          'source': described}
-    else:
-        record['anti_alias_cutoff_hz'] = {'value': None, 'source': 'assumed'}
+    for name, key, assumed in _DESCRIBED:
+        if getattr(params, name) is not None:
+            value, source = getattr(params, name), 'parameters'
+        elif getattr(given, key) is not None:
+            value, source = getattr(given, key), described
+        else:
+            value, source = assumed, 'assumed'
+        params = replace(params, **{name: value})
+        record[key] = {'value': value, 'source': source}
     user_default = params.default_r_mps2_sq != EstimatorParams().default_r_mps2_sq
     if given.noise_variance_mps2_sq and not user_default:
         params = replace(params, default_r_mps2_sq=given.noise_variance_mps2_sq)
-        record['_fallback'] = described
+        source = described
     else:
-        record['_fallback'] = 'parameters (default_r_mps2_sq)' if user_default else 'assumed'
+        source = 'parameters (default_r_mps2_sq)' if user_default else 'assumed'
+    record['noise_variance_mps2_sq'] = {'value': params.default_r_mps2_sq, 'source': source}
     return params, record
 
 
@@ -64,13 +67,11 @@ def completed(record: Dict, params: EstimatorParams, fs_hz: float,
               r_from_data: Optional[float], r_used: float) -> Dict:
     """Complete ``record`` once the data are read: the cut-off at the rate, the noise used."""
     record = dict(record)
-    fallback = record.pop('_fallback', 'assumed')
+    source = record['noise_variance_mps2_sq']['source']
     if params.r_mps2_sq:
         source = 'parameters (r_mps2_sq)'
     elif r_from_data:
         source = 'data (Imu covariance)'
-    else:
-        source = fallback
     record['noise_variance_mps2_sq'] = {'value': float(r_used), 'source': source}
     if record['anti_alias_cutoff_hz']['value'] is None:
         record['anti_alias_cutoff_hz'] = {'value': ASSUMED_CUTOFF_FRACTION_OF_FS * fs_hz,

@@ -77,11 +77,15 @@ def anti_alias_delay_s(scenario: Scenario) -> float:
     What a sensor's data sheet gives as its delay, and what the estimator must be told: at
     1 kHz with the default 400 Hz cut-off it is 1.04 ms.
     """
-    fs = scenario.sensors.rate_hz
-    internal_hz = int(np.ceil(scenario.internal_rate_hz / fs)) * fs
-    b, a = signal.butter(scenario.sensors.aa_order, scenario.sensors.cutoff_hz, fs=internal_hz)
+    internal_hz = _decimation(scenario) * scenario.sensors.rate_hz
+    b, a = signal.sos2tf(_anti_alias(scenario.sensors, internal_hz))
     _, delay = signal.group_delay((b, a), w=[20.0], fs=internal_hz)
     return float(delay[0]) / internal_hz
+
+
+def _decimation(scenario: Scenario) -> int:
+    """Return the internal steps per output sample (the internal rate: this x the sensors')."""
+    return int(np.ceil(scenario.internal_rate_hz / scenario.sensors.rate_hz))
 
 
 @dataclass
@@ -99,7 +103,7 @@ class _Motion:
 def _motion(scenario: Scenario) -> _Motion:
     """Speed profile on the half-step grid; distance by trapezoidal integration."""
     fs = scenario.sensors.rate_hz
-    decimation = int(np.ceil(scenario.internal_rate_hz / fs))
+    decimation = _decimation(scenario)
     internal_hz = decimation * fs
     h = 1.0 / internal_hz
     duration = scenario.speed.duration_for(scenario.length_m)
