@@ -67,7 +67,7 @@ def write_mapping(path: Path, vehicle) -> None:
     mapping = {'time': {'column': 'time_s', 'unit': 's'}, 'start_time_unix_s': 1.7e9,
                'distance': {'column': 'distance_m', 'unit': 'm'},
                'speed': {'column': 'speed_kmh', 'unit': 'km/h'}, 'gravity_included': False,
-               'sensor': {'delay_s': 0.00104, 'noise_std_mps2': 0.05},
+               'sensor': {'delay_s': 0.00104, 'cutoff_hz': 400.0, 'noise_std_mps2': 0.05},
                'sensors': [{'column': f'{s.name}_g', 'wheelset': s.wheelset, 'side': s.side,
                             'unit': 'g'} for s in vehicle.sensors]}
     path.write_text(yaml.safe_dump(mapping, sort_keys=False, default_flow_style=None))

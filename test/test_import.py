@@ -226,6 +226,21 @@ def test_speed_differentiated_and_distance_integrated(tmp_path):
     np.testing.assert_allclose(odom.distance_m, 10 * t + t ** 2, atol=1e-9)  # trapezoid: exact
 
 
+def test_a_csv_cut_mid_row_loses_only_that_row(tmp_path):
+    """A logger cut by a power failure: the rows written before the cut are all imported."""
+    table = _table()
+    text = _write_csv(tmp_path / 'a.csv', table).read_text()
+    last = text.rindex('\n', 0, len(text) - 1) + 1           # the last row: 5 fields
+    cut = text.index(',', text.index(',', text.index(',', last) + 1) + 1) + 4
+    (tmp_path / 'cut.csv').write_text(text[:cut])              # 4 fields, the fourth cut
+    summary = _import([tmp_path / 'cut.csv'], _mapping(tmp_path), tmp_path / 'bag')
+    whole = text.count('\n') - 2                       # the header and the cut row out
+    bag = read_bag(tmp_path / 'bag')
+    assert {len(series.stamp_ns) for series in bag.imu.values()} == {whole}
+    assert summary['warnings'][-1] == (f"{tmp_path / 'cut.csv'}: the last row is cut short "
+                                       '(4 of 5 fields): left out')
+
+
 def test_nan_cells_are_skipped_and_counted(tmp_path):
     table = _table()
     table['acc_a'][[5, 6, 700]] = np.nan

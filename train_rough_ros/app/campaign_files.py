@@ -86,6 +86,7 @@ class CampaignFile:
         self.path = path
         self.options = options
         self.columns: List[str] = []
+        self.warnings: List[str] = []        # what was read around (a cut last row)
 
     def actual(self, name: str) -> str:
         """Return the file's spelling of column ``name`` (CSV headers may pad names)."""
@@ -172,11 +173,23 @@ class CsvFile(CampaignFile):
         source = pa.OSFile(str(self.path))
         size = max(self.path.stat().st_size, 1)
         row = 1
+        last_line = self._last_line()
+
+        def cut_last_row(invalid) -> str:
+            # A logger cut by a power failure leaves its last row short: that row is lost,
+            # the rows before it are not. A short row anywhere else is an error.
+            if invalid.text.rstrip('\r\n') != last_line:
+                return 'error'
+            self.warnings.append(f'{self.path}: the last row is cut short '
+                                 f'({invalid.actual_columns} of {invalid.expected_columns} '
+                                 'fields): left out')
+            return 'skip'
         try:
             reader = pcsv.open_csv(
                 source, pcsv.ReadOptions(skip_rows=self.options.skip_rows,
                                          block_size=CSV_BLOCK_BYTES),
-                pcsv.ParseOptions(delimiter=self.options.delimiter),
+                pcsv.ParseOptions(delimiter=self.options.delimiter,
+                                  invalid_row_handler=cut_last_row),
                 pcsv.ConvertOptions(column_types=types, include_columns=actual,
                                     decimal_point=self.options.decimal))
             for batch in reader:
@@ -187,6 +200,13 @@ class CsvFile(CampaignFile):
             raise self._located(str(exc), types) from None
         finally:
             source.close()
+
+    def _last_line(self) -> str:
+        """Return the file's last non-empty line (read from its end: the file may be large)."""
+        with open(self.path, 'rb') as stream:
+            stream.seek(max(0, self.path.stat().st_size - 65536))
+            lines = stream.read().decode('utf-8', 'replace').rstrip('\r\n').splitlines()
+        return lines[-1] if lines else ''
 
     def _located(self, message: str, types) -> UserError:
         """Turn pyarrow's message (no row number) into one naming the row and column."""

@@ -262,6 +262,7 @@ class _Run:
         self.gravity_mps2 = 0.0 if mapping.gravity_included else STANDARD_GRAVITY_MPS2
         noise = mapping.sensor.noise_std_mps2
         self.variance = 0.0 if noise is None else noise ** 2
+        self.warnings: List[str] = []              # the readers' (a cut last row)
         self.samples = {s.name: 0 for s in mapping.sensors}
         self.skipped = {s.name: 0 for s in mapping.sensors}
         for s in mapping.sensors:                  # topics in the mapping's order, odom last
@@ -288,6 +289,7 @@ class _Run:
                                   / self.total_bytes)
         finally:
             source.close()
+        self.warnings += source.warnings
         self.done_bytes += self.sizes[path]
 
     def _slice(self, part: Block, where: _Where, file_start: bool) -> None:
@@ -393,7 +395,7 @@ def import_campaign(files: Sequence, mapping_path, vehicle: Vehicle, out_dir,
         summary = {'bag': str(out), 'mapping': mapping.source,
                    'files': [str(p) for p in paths], **run.summary(),
                    'sensor_description': {k: v for k, v in vars(description).items()},
-                   'warnings': list(mapping.warnings)}
+                   'warnings': list(mapping.warnings) + run.warnings}
         (bag / 'import').mkdir()
         shutil.copyfile(mapping.source, bag / 'import' / 'mapping.yaml')
         dump_yaml(summary, bag / 'import' / 'summary.yaml')
