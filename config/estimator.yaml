@@ -3,7 +3,9 @@
 # train_rough_ros/estimation/params.py. A `detector:` section may add the detector's settings.
 model: reduced                  # reduced: wheelsets + axle boxes (32 states); full: 50 states
 track: rigid                    # rigid, or a track file (ballasted: rail + sleeper per wheel, +32)
-filter: steady_state            # steady_state: constant DARE gains; time_varying: full DKF
+filter: steady_state            # steady_state: constant DARE gains; time_varying: full DKF; smoother: fixed-lag
+smoother_lag_s: 0.4             # the smoother's lag (s): its extra delay; no gain over the filter measured
+other_rail_equalizer: true      # one side instrumented: equalise the other rail's leak (0.256 s later)
 discretization: tustin_prewarped  # tustin_prewarped (default) or tustin (the seed's plain one)
 q_p_m2: 1.0e-11                 # input random walk, m^2 per sample (D^2 Q_p / R ~ 2500)
 q_x: 1.0e-18                    # state process noise, per sample (result insensitive 1e-22..1e-14)

@@ -63,7 +63,7 @@ def test_wheel_grid_interpolates_linearly_and_not_across_gaps():
     grid = WheelGrid(bin_m=0.1, origin_m=0.0, max_gap_m=0.5)
     x = np.array([0.05, 0.33, 0.71, 1.52, 1.64])             # 0.71 -> 1.52: a 0.81 m gap
     r = np.array([1.0, 3.0, -1.0, 5.0, 2.0])
-    first, values = grid.add(x, r)
+    first, values, _ = grid.add(x, r)
     assert first == 1 and len(values) == 16                  # bins 0.1 .. 1.6
     between = {0: 1.0 + 2.0 * 0.05 / 0.28,                  # bin 0.1: 0.05 .. 0.33
                2: 1.0 + 2.0 * 0.25 / 0.28,                  # bin 0.3
@@ -86,7 +86,7 @@ def test_wheel_grid_sample_by_sample_equals_one_block():
         grid = WheelGrid(bin_m=BIN_M, origin_m=-1.0, max_gap_m=0.25)
         out = {}
         for a, b in pieces:
-            first, values = grid.add(x[a:b], r[a:b])
+            first, values, _ = grid.add(x[a:b], r[a:b])
             out.update(zip(range(first, first + len(values)), values))
         return out
     block = binned([(0, len(x))])
@@ -102,11 +102,15 @@ def test_wheel_grid_break_gap_and_backward_samples():
     grid = WheelGrid(bin_m=0.1, origin_m=0.0, max_gap_m=10.0)
     grid.add(np.array([0.0, 0.45]), np.array([0.0, 1.0]))
     # A sample behind the last one is dropped; the grid goes on from 0.45.
-    first, values = grid.add(np.array([0.3, 0.65]), np.array([9.0, 2.0]))
+    first, values, _ = grid.add(np.array([0.3, 0.65]), np.array([9.0, 2.0]))
     assert first == 5 and values == pytest.approx([1.0 + (0.5 - 0.45) / 0.2, 1.0 + 0.15 / 0.2])
     grid.break_gap()
-    first, values = grid.add(np.array([2.05, 2.25]), np.array([4.0, 6.0]))
+    first, values, _ = grid.add(np.array([2.05, 2.25]), np.array([4.0, 6.0]))
     assert first == 21 and values == pytest.approx([4.5, 5.5])     # nothing from 0.65 on
+
+
+def _pair(bins):
+    return bins.chainage_m, bins.roughness_m
 
 
 def _identity_fuser(weights):
@@ -119,7 +123,7 @@ def test_rail_fuser_weighted_mean_of_wheels():
     b = np.array([5.0, 6.0, np.nan, 8.0, 1.0, np.nan])
     fuser.add(0, 10, a)
     fuser.add(2, 10, b)
-    x, fused = fuser.advance(16)
+    x, fused = _pair(fuser.advance(16))
     assert x == pytest.approx(BIN_M * np.arange(10, 16))
     expected = [(1 + 15) / 4, (2 + 18) / 4, 3.0, 8.0, (5 + 3) / 4, np.nan]
     assert np.allclose(fused, expected, equal_nan=True)
@@ -132,10 +136,10 @@ def test_rail_fuser_bins_are_final_only_when_the_trailing_wheel_is_past(taps):
     a, b = rng.normal(size=3000), rng.normal(size=3000)
     fuser.add(0, 0, a)                   # the leading wheel is 3000 bins ahead
     fuser.add(2, 0, b[:1000])
-    x, first_out = fuser.advance(1000)   # the caller: the trailing wheel is at bin 1000
+    x, first_out = _pair(fuser.advance(1000))   # the caller: the trailing wheel is at bin 1000
     assert len(x) == 1000 - half         # each output needs half a filter of final raw bins
     fuser.add(2, 1000, b[1000:])
-    x2, rest = fuser.advance(3000, flush=True)
+    x2, rest = _pair(fuser.advance(3000, flush=True))
     assert x2[0] == pytest.approx(x[-1] + BIN_M)             # no bin twice, none left out
     whole = apply_bandpass(0.5 * (a + b), taps)
     assert np.allclose(np.concatenate([first_out, rest]), whole, rtol=0, atol=1e-12)
@@ -155,7 +159,7 @@ def test_rail_fuser_chunked_equals_one_shot(taps):
     one = RailFuser([0, 2], weights, BIN_M, 0.0, taps)
     for w, p in profiles.items():
         one.add(w, 0, p)
-    _, oneshot = one.advance(n, flush=True)
+    _, oneshot = _pair(one.advance(n, flush=True))
 
     chunked = RailFuser([0, 2], weights, BIN_M, 0.0, taps)
     done = {0: 0, 2: 0}
@@ -166,8 +170,8 @@ def test_rail_fuser_chunked_equals_one_shot(taps):
             stop = min(n, done[w] + step)
             chunked.add(w, done[w], p[done[w]:stop])
             done[w] = stop
-        pieces.append(chunked.advance(min(done.values()))[1])
-    pieces.append(chunked.advance(n, flush=True)[1])
+        pieces.append(chunked.advance(min(done.values())).roughness_m)
+    pieces.append(chunked.advance(n, flush=True).roughness_m)
     together = np.concatenate(pieces)
     assert len(together) == n and len(pieces) > 10
     assert np.array_equal(np.isnan(together), np.isnan(oneshot))

@@ -145,7 +145,8 @@ def test_causal_detector_equals_offline_within_its_delay(processed):
             for d in found] == \
         [(round(d.chainage_m, 6), d.kind, round(d.depth_m, 9), round(d.score, 9))
          for d in offline]
-    assert live.delay_m < 15.0            # look-ahead (~7 m) + the 5 m batches
+    # Look-ahead (~7 m) + the 5 m batches + the background's lead (a block, 1 m, lead_m).
+    assert live.delay_m < 15.0 + 6.0 + live.params.lead_m
 
 
 def test_detections_do_not_depend_on_the_chunking():

@@ -40,7 +40,8 @@ def test_roughness_matches_truth(runs, tmp_path, name):
         assert acc['bands_m'][-1] <= 2 ** 0.5 * summary['identifiable_band_m'][0] * 1.03
         assert acc['max_abs_level_error_db'] <= 2.0, (rail, acc['level_error_db'])
     csv = (tmp_path / 'out' / 'roughness.csv').read_text().splitlines()
-    assert csv[0] == 'chainage_m,left_m,right_m' and len(csv) > 40000
+    assert csv[0] == ('chainage_m,left_m,right_m,left_valid,right_valid,left_std_m,right_std_m')
+    assert len(csv) > 40000
 
 
 def test_seed_study_layout_estimates_the_instrumented_rail(runs, tmp_path):

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from train_rough_ros.estimation import quality
 from train_rough_ros.estimation.binning import merge_bins
 from train_rough_ros.estimation.estimator import RoughnessEstimator
 from train_rough_ros.estimation.frontend import FrontEnd
@@ -74,6 +75,8 @@ def test_bins_and_defects_do_not_depend_on_chunking(coach, recording):
                                           np.isnan(ref.roughness_m), err_msg=name)
             np.testing.assert_allclose(bins[rail].roughness_m, ref.roughness_m, rtol=0,
                                        atol=ROUNDING_M, err_msg=name)
+            np.testing.assert_array_equal(bins[rail].flags, ref.flags, err_msg=name)
+            np.testing.assert_allclose(bins[rail].std_m, ref.std_m, rtol=1e-9, err_msg=name)
         assert [(d.rail, d.kind, round(d.chainage_m, 6)) for d in defects] == \
             [(d.rail, d.kind, round(d.chainage_m, 6)) for d in ref_defects], name
 
@@ -104,6 +107,43 @@ def test_a_gap_reset_loses_no_finished_bin(coach, recording, tmp_path):
     # Both sides of the gap are there: the reset did not end the output.
     x = streamed['left'].chainage_m[np.isfinite(streamed['left'].roughness_m)]
     assert x.min() < 30 and x.max() > 100
+    # The refined bins are flagged as the streamed ones (the odometry scale is not
+    # calibrated live here: no calibration flag on either).
+    for rail, ref in refined.items():
+        flags = dict(zip(np.round(streamed[rail].chainage_m, 6), streamed[rail].flags))
+        got = np.array([flags.get(x, 255) for x in np.round(ref.chainage_m, 6)])
+        np.testing.assert_array_equal(got, ref.flags)
+
+
+def test_the_bins_say_where_the_estimate_does_not_hold(coach, recording):
+    """Start-up, a restart after 1 s without data, and the squat's wheel flight are flagged.
+
+    The committed bag: 20 m/s from 10.8 m, a 1 mm squat at 90 m on the right rail (the
+    simulator's wheels leave the rail there). After the gap each wheel restarts where it then
+    is (reference point + its offset): its first 4 m are flagged ``startup`` (the other wheels
+    cover the bins it missed). Elsewhere every bin is valid.
+    """
+    lo, hi = _span(recording)
+    gap = (lo + 2_500_000_000, lo + 3_500_000_000)
+
+    def in_gap(stamps):
+        return (stamps >= gap[0]) & (stamps < gap[1])
+    live = LiveEstimator(coach, replace(PARAMS, scale_calibration=False), 1000.0)
+    bins, _ = _feed(live, recording, list(range(lo, hi, 50_000_000)) + [hi], in_gap)
+    _, odom = recording
+    restart_m = PARAMS.start_chainage_m + float(np.interp(gap[1], odom.stamp_ns, odom.distance_m))
+    for rail, b in bins.items():
+        x, flags = b.chainage_m, b.flags
+        expected = x < x[0] + 4.0                                   # the run's start
+        for j, offset in enumerate(coach.wheelset_offsets_m):      # each wheel's restart
+            expected |= (x >= restart_m + offset + 0.3) & (x < restart_m + offset + 4.0)
+        assert (flags[expected] & quality.STARTUP).all(), rail
+        startup = (flags & quality.STARTUP) != 0
+        assert startup.sum() < 1.3 * expected.sum() + 900, rail    # and little else
+        assert not (flags[~startup & (np.abs(x - 90.0) > 0.5)]).any(), rail
+    right = (bins['right'].flags & quality.WHEEL_FLIGHT) != 0
+    assert right.any() and np.abs(bins['right'].chainage_m[right] - 90.0).max() < 0.5
+    assert not ((bins['left'].flags & quality.WHEEL_FLIGHT) != 0).any()
 
 
 def test_front_end_counts_late_duplicate_and_invalid_samples():

@@ -118,7 +118,31 @@ def test_sections_csv(tmp_path):
     lines = (tmp_path / 'sections.csv').read_text().splitlines()
     assert lines[0].startswith('section_start_m,rail,L_1m_db,L_80cm_db')
     assert lines[0].endswith(',L_8cm_db,max_excess_db,sleeper_spacing_m,sleeper_line_um,'
-                             'sleeper_line_all_um,support_variation')
+                             'sleeper_line_all_um,support_variation,valid_fraction')
     assert len(lines) == 1 + 2 * 5
     assert lines[1].startswith('0.0,left,') and lines[6].startswith('0.0,right,')
-    assert lines[2].count(',') == len(BANDS) + 2 + 4       # + the 4 sleeper columns
+    assert lines[2].count(',') == len(BANDS) + 2 + 5   # + the 4 sleeper columns, valid_fraction
+    assert lines[2].endswith(',1.000')
+
+
+def test_a_sections_levels_are_those_of_its_valid_bins():
+    """Half a section made invalid (values replaced by garbage) keeps the levels of the rest.
+
+    Its levels are those of the valid half (within the spread of a 50 m estimate, 1.5 dB in
+    these bands), not diluted by the invalid half (-3 dB) nor raised by its garbage; below
+    half valid the section has no levels.
+    """
+    x, r = _profile(length_m=100.0, x0_m=0.0)
+    clean = SectionLevels(BANDS, BIN_M, 100.0, 'left')
+    clean.push_bins(x, r)
+    reference = clean.finish()[0]
+    spoiled = r.copy()
+    spoiled[x >= 50.0] = 1e-3                     # 1 mm of nonsense where not valid
+    half = SectionLevels(BANDS, BIN_M, 100.0, 'left')
+    half.push_bins(x, spoiled, x < 50.0)
+    section = half.finish()[0]
+    assert section.valid_fraction == pytest.approx(0.5, abs=0.01)
+    assert np.nanmax(np.abs(section.levels_db - reference.levels_db)) < 1.5
+    little = SectionLevels(BANDS, BIN_M, 100.0, 'left')
+    little.push_bins(x, r, x < 40.0)
+    assert np.isnan(little.finish()[0].levels_db).all()

@@ -6,7 +6,8 @@ amplitude of the template at every bin is ``a_L(x) = <r, t_L>(x) / <t_L, t_L>`` 
 for a dip) and its significance ``z_L(x) = |a_L(x)| / sigma_L``, ``sigma_L`` being a robust (MAD)
 spread of ``a_L`` over the trailing ``background_m`` of track.
 
-* welds (long, smooth; ``L >= weld_min_length_m``), threshold ``weld_threshold_sigma``;
+* welds (long, smooth; ``L >= weld_min_length_m``), threshold ``weld_threshold_sigma`` on the
+  slope (below), ``weld_profile_threshold_sigma`` on the profile itself;
 * squats and other short impacts (``L <= squat_max_length_m``), threshold
   ``squat_threshold_sigma``.
 
@@ -17,13 +18,27 @@ background maximum (4.4 over 2 km of rail), and the squats' from ~7 to 20-40. A 
 and length come from the slope templates too (the best linear estimate where the background is
 white); a squat's from the short templates on the profile itself.
 
+Where the rail changes character (smooth to rough after a station or a freshly ground
+section), the trailing window holds the old rail: each block's spread is also measured on the
+``lead_m`` of track ahead of it (from ``LEAD_GUARD_M`` past the block, so that the block's own
+defect stays out), and where the lead's spread exceeds the trailing one by more than
+``change_ratio`` the lead's holds. Elsewhere the trailing spread is kept as it was (rough to
+smooth: the trailing spread is the larger and stays). On ``smooth_start_ground`` (60 m smooth
+start, a ground section 200 m long) this took the false alarms from 11 to 1 at unchanged
+recall on ``default``, ``many_defects``, ``fast``, ``variable_speed`` (docs/alerts_results.md);
+the look-ahead adds a block, the guard and the lead to the delay. Warm-up: no decision before
+``min_background_m`` of known track lies in the trailing window, at the start and after a
+stretch of unknown bins (NaN or flagged invalid: ``push(..., valid=)``), which the background
+never learns and no alert comes from.
+
 A defect is declared where a path's ``max_L z_L`` exceeds its threshold, the amplitude on the
 profile exceeds ``min_depth_m`` and ``z / threshold`` is the largest within ``exclusion_m``
 (over both paths); the best template gives length and depth. The detector is causal: a bin's
 decision needs the profile up to the longest template's half-length plus ``exclusion_m``
-ahead (:attr:`DefectDetector.delay_m`) and only the past for the background, whose spread is
-taken in blocks on the grid (not per push), so the live node and offline processing, fed the
-same bins in whatever chunks, find the same defects with the same scores. Every defect below
+ahead (:attr:`DefectDetector.delay_m`, the lead included) and, for the background, the past
+and the lead, whose spread is taken in blocks on the grid (not per push), so the live node
+and offline processing, fed the same bins in whatever chunks, find the same defects with the
+same scores. Every defect below
 :attr:`DefectDetector.final_m` has been reported (what the section spectra wait for). Kinds:
 ``squat`` (short path, a dip), ``weld`` (long path, a dip or a peak), else ``unknown``; and
 ``void``, voided sleepers, which :mod:`train_rough_ros.pipeline.support` finds
@@ -50,6 +65,11 @@ class DetectorParams:
 
     template_lengths_m: Sequence[float] = (0.04, 0.06, 0.1, 0.2, 0.3, 0.45, 0.65, 0.9)
     weld_threshold_sigma: float = 5.2
+    # The weld path's profile (unwhitened) templates: their background is the long wavelengths,
+    # few independent values per window, so their spread is noisier and their tail heavier.
+    # At 5.2 they gave 2 of the 3 false alarms over 6 km of defect-free rail (long_no_defects)
+    # and no counted weld of default, many_defects, fast, variable_speed needs them.
+    weld_profile_threshold_sigma: float = 5.6
     squat_threshold_sigma: float = 15.0
     min_depth_m: float = 0.05e-3
     background_m: float = 30.0
@@ -59,6 +79,10 @@ class DetectorParams:
     weld_min_length_m: float = 0.2
     severe_depth_m: float = 0.5e-3
     block_m: float = 5.0             # the background spread is updated every block
+    # The background's lead: measured also this far ahead of each block (0: trailing only),
+    # and where the two sides disagree by more than change_ratio, the larger one holds.
+    lead_m: float = 30.0
+    change_ratio: float = 1.6        # lead / trailing spread above which the lead holds
     # A dip the long templates measure this deep (and at least half as deep as the short
     # ones do) is a weld even where the squat path fires: at speed a deep weld's edges
     # excite the short templates too (30 m/s: a 0.4 mm weld was reported as a 0.8 mm squat;
@@ -117,8 +141,19 @@ def _mad(history: np.ndarray) -> np.ndarray:
     return 1.4826 * np.median(np.abs(centred), axis=-1)
 
 
+STRIDE = 4                 # neighbouring bins are strongly correlated: every 4th is as good
+LEAD_GUARD_M = 1.0         # the lead window starts this far past its block (its own defect)
+
+
 class _Path:
-    """Matched filters of one path: amplitudes and their trailing robust spread."""
+    """Matched filters of one path: amplitudes and their robust spread, block by block.
+
+    Each block of ``block_m`` (aligned on the global grid) gets one spread per template from
+    the amplitudes known in its windows: the trailing ``background_m`` before the block and,
+    with ``lead_m > 0``, the lead ``lead_m`` starting ``LEAD_GUARD_M`` past its end (module
+    docstring: how the two are combined). A block's spread is final once its lead has been
+    seen, so a bin's significance does not depend on how the bins were chunked.
+    """
 
     def __init__(self, lengths, bin_m, taps, slope, params: DetectorParams,
                  spread: bool = True):
@@ -126,54 +161,143 @@ class _Path:
         self.spread = spread              # False: amplitudes only (no significance needed)
         self.kernels = [_template(L, bin_m, taps, slope) for L in self.lengths]
         self.half = max(len(k) for k in self.kernels) // 2
+        self.reach = self.half + (1 if slope else 0)   # profile bins one amplitude depends on
         self.block = int(round(params.block_m / bin_m))
         self.background = int(round(params.background_m / bin_m))
         self.min_background = int(round(params.min_background_m / bin_m))
+        self.lead = int(round(params.lead_m / bin_m))
+        self.guard = int(round(LEAD_GUARD_M / bin_m)) if self.lead else 0
+        self.change_ratio = params.change_ratio
         self.amplitude = np.zeros((len(self.kernels), 0))   # bins offset, offset + 1, ...
-        self.sigma = np.zeros((len(self.kernels), 0))
+        self.known = np.zeros(0, dtype=bool)                # amplitude from known bins only
+        self.sigma_blocks = np.zeros((len(self.kernels), 0))  # per global block
         self.offset = 0
         self.norms = np.array([np.dot(k, k) for k in self.kernels])
 
-    def extend(self, segment: np.ndarray, pad: int, count: int) -> None:
-        """Amplitudes of ``count`` new bins; ``segment`` holds them with ``pad`` either side."""
+    @property
+    def end(self) -> int:
+        """Global index one past the last bin with an amplitude."""
+        return self.offset + self.amplitude.shape[1]
+
+    @property
+    def lookahead(self) -> int:
+        """Bins past a block's end its spread needs (0: the trailing window only)."""
+        return self.block + self.guard + self.lead if self.lead else 0
+
+    def extend(self, segment: np.ndarray, pad: int, count: int,
+               known: Optional[np.ndarray] = None) -> None:
+        """Amplitudes of ``count`` new bins; ``segment`` holds them with ``pad`` either side.
+
+        ``known`` (segment-aligned, or None: all known): the bins that are data; an amplitude
+        whose template reaches an unknown bin is unknown (no alert, not in the background).
+        """
         new = [a[pad:pad + count] for a in
                fft_convolve_many(segment, [k[::-1] for k in self.kernels], mode='same')]
-        start = self.offset + self.amplitude.shape[1]          # global index of the first
         self.amplitude = np.concatenate([self.amplitude, np.array(new)], axis=1)
+        if known is None or known.all():
+            ok = np.ones(count, dtype=bool)
+        else:
+            bad = np.concatenate([[0], np.cumsum(~known)])
+            j = np.arange(pad, pad + count)
+            lo = np.maximum(j - self.reach, 0)
+            hi = np.minimum(j + self.reach + 1, len(known))
+            ok = bad[hi] == bad[lo]
+        self.known = np.concatenate([self.known, ok])
+
+    def ready(self, final: bool) -> int:
+        """Compute the spreads now possible; return the global bin up to which they are known."""
         if not self.spread:
-            return
-        # Blocks start at multiples of ``block`` (global bins): the spread a bin gets does not
-        # depend on how the bins were chunked (live and offline see the same).
-        first = start - start % self.block
-        blocks = np.arange(first, start + count, self.block)
+            return self.end
+        done = self.sigma_blocks.shape[1]
+        if final:
+            last = -(-self.end // self.block)             # every block with a bin
+        else:
+            # A block is ready once its lead has been seen (without a lead: at its first bin).
+            last = max(done, (self.end - self.lookahead) // self.block + 1 if self.lead
+                       else -(-self.end // self.block))
+        if last > done:
+            blocks = np.arange(done, last) * self.block
+            self.sigma_blocks = np.concatenate([self.sigma_blocks, self._spreads(blocks)],
+                                               axis=1)
+        return self.end if final else min(self.end, last * self.block)
+
+    def _window(self, lo: int, hi: int):
+        """Known amplitudes (every ``STRIDE``-th bin) of global ``lo .. hi-1``; their count."""
+        lo, hi = max(lo, self.offset), min(hi, self.end)
+        if hi <= lo:
+            return self.amplitude[:, :0], 0
+        index = np.arange(lo, hi, STRIDE) - self.offset
+        known = self.known[index]
+        values = self.amplitude[:, index] if known.all() else self.amplitude[:, index[known]]
+        return values, int(np.count_nonzero(self.known[lo - self.offset:hi - self.offset]))
+
+    def _spreads(self, blocks: np.ndarray) -> np.ndarray:
+        """One spread per template for each block start in ``blocks`` (global bins)."""
         spreads = np.full((len(self.kernels), len(blocks)), np.inf)  # too little background
-        # Neighbouring bins are strongly correlated: every 4th is as good and 4x cheaper.
-        full = blocks >= self.background
-        steps = np.arange(0, self.background, 4)
-        ready = np.flatnonzero(full)
+        lo = max(0, int(blocks[0]) - self.background - self.offset)
+        hi = min(int(blocks[-1]) + self.lookahead, self.end) - self.offset
+        # The common case, every bin known, the windows whole: same-length windows, one
+        # median per group of blocks (groups stay in cache); the rest one by one.
+        fast = (blocks >= self.background) & (blocks + self.lookahead <= self.end)
+        if not np.all(self.known[lo:hi]):
+            fast[:] = False
+        steps = np.arange(0, self.background, STRIDE)
+        ahead = np.arange(0, self.lead, STRIDE) + self.block + self.guard
+        ready = np.flatnonzero(fast)
         for group in np.array_split(ready, max(1, len(ready) // 16)) if len(ready) else []:
-            # Same-length windows: one median per group of blocks (groups stay in cache).
             index = blocks[group, None] - self.background - self.offset + steps
-            spreads[:, group] = _mad(self.amplitude[:, index])
-        for b in np.flatnonzero(~full & (blocks >= self.min_background)):
-            # Shorter than the background window: all bins since global bin 0.
-            history = self.amplitude[:, 0 - self.offset:blocks[b] - self.offset:4]
-            spreads[:, b] = _mad(history)
-        sigma = np.repeat(spreads, self.block, axis=1)[:, start - first:start - first + count]
-        self.sigma = np.concatenate([self.sigma, sigma], axis=1)
+            sigma = _mad(self.amplitude[:, index])
+            if self.lead:
+                lead = _mad(self.amplitude[:, blocks[group, None] - self.offset + ahead])
+                sigma = self._combined(sigma, lead)
+            spreads[:, group] = sigma
+        for b in np.flatnonzero(~fast & (blocks >= self.min_background)):
+            spreads[:, b] = self._spread(int(blocks[b]))
+        return spreads
+
+    def _combined(self, sigma: np.ndarray, ahead: np.ndarray) -> np.ndarray:
+        """Return the trailing spread, or the lead's where it is ``change_ratio`` above.
+
+        The sides agree: the trailing spread, as without a lead (pooling both sides would
+        steady it but moves every significance: the weakest counted welds hang on it). The
+        lead is more than ``change_ratio`` above: the rail changes character here and the
+        larger holds (a bin just past a smooth-to-rough change is judged against the rough
+        rail, not the smooth one the trailing window learnt). Below: rough to smooth, the
+        trailing spread is the larger already.
+        """
+        return np.where(ahead > self.change_ratio * sigma, ahead, sigma)
+
+    def _spread(self, start: int) -> np.ndarray:
+        """Spread of the block starting at global bin ``start`` (class docstring)."""
+        trailing, seen = self._window(start - self.background, start)
+        if seen < self.min_background or trailing.shape[1] < 2:
+            return np.full(len(self.kernels), np.inf)     # warm-up: no decision yet
+        sigma = _mad(trailing)
+        if not self.lead:
+            return sigma
+        first = start + self.block + self.guard
+        lead, seen = self._window(first, first + self.lead)
+        if seen < self.lead // 2 or lead.shape[1] < 2:
+            return sigma                                  # the data end: trailing only
+        return self._combined(sigma, _mad(lead))
 
     def forget_before(self, index: int) -> None:
         """Drop the bins before global ``index`` (bounded memory on long runs)."""
         cut = index - self.offset
         if cut > 0:
             self.amplitude = self.amplitude[:, cut:]
-            if self.spread:
-                self.sigma = self.sigma[:, cut:]
+            self.known = self.known[cut:]
             self.offset = index
 
+    def sigma(self, lo: int, hi: int) -> np.ndarray:
+        """Spread of every template at global bins ``lo .. hi-1`` (their blocks')."""
+        return self.sigma_blocks[:, np.arange(lo, hi) // self.block]
+
     def z_all(self, i: int) -> np.ndarray:
-        """Significance of every template at global bin ``i``."""
-        return np.abs(self.amplitude[:, i - self.offset]) / self.sigma[:, i - self.offset]
+        """Significance of every template at global bin ``i`` (0 where unknown)."""
+        if not self.known[i - self.offset]:
+            return np.zeros(len(self.kernels))
+        return np.abs(self.amplitude[:, i - self.offset]) / self.sigma(i, i + 1)[:, 0]
 
     def energy(self, i: int) -> np.ndarray:
         """Energy each template explains at bin ``i``: ``<r, t>^2 / <t, t> = a^2 <t, t>``."""
@@ -184,11 +308,10 @@ class _Path:
         return self.amplitude[k, np.asarray(i) - self.offset]
 
     def z(self, lo: int, hi: int):
-        """Best significance and its template index for bins ``lo .. hi-1``."""
-        lo, hi = lo - self.offset, hi - self.offset
+        """Best significance and its template index for bins ``lo .. hi-1`` (0: unknown)."""
         with np.errstate(divide='ignore', invalid='ignore'):
-            z = np.abs(self.amplitude[:, lo:hi]) / self.sigma[:, lo:hi]
-        z = np.where(np.isfinite(z), z, 0.0)
+            z = np.abs(self.amplitude[:, lo - self.offset:hi - self.offset]) / self.sigma(lo, hi)
+        z = np.where(np.isfinite(z) & self.known[lo - self.offset:hi - self.offset], z, 0.0)
         return z.max(axis=0), z.argmax(axis=0)
 
 
@@ -213,19 +336,25 @@ class DefectDetector:
         self.x0: Optional[float] = None          # chainage of global bin 0
         self.offset = 0                          # global index of the buffers' first bin
         self.profile = np.zeros(0)
+        self.known = np.zeros(0, dtype=bool)     # per bin: finite and valid
+        self.extended = 0                        # buffer-local: bins with amplitudes
         self.ratio_weld = np.zeros(0)            # z / threshold of each path, per bin
         self.ratio_squat = np.zeros(0)
         self.decided = 0                         # global: bins below are decided
         self.last_detection = -10 ** 9
         self.keep = (int(round(p.background_m / bin_m)) + 2 * self.half + 2 * self.exclusion
-                     + int(round(0.5 / bin_m)))
+                     + int(round(0.5 / bin_m)) + self.weld.lookahead)
         self.batch = int(round(5.0 / bin_m))     # work in steps of >= 5 m: cheaper, same result
         self.flushed = False
 
     @property
     def delay_m(self) -> float:
-        """How far behind the newest bin a decision can come (m): look-ahead plus batching."""
-        return (self.half + self.exclusion + self.batch) * self.bin_m
+        """How far behind the newest bin a decision can come (m): look-ahead plus batching.
+
+        The look-ahead: the longest template's half-length, ``exclusion_m`` and, with a lead,
+        a block, ``LEAD_GUARD_M`` and ``lead_m`` (the background ahead of a block).
+        """
+        return (self.half + self.exclusion + self.batch + self.weld.lookahead) * self.bin_m
 
     @property
     def final_m(self) -> float:
@@ -241,15 +370,26 @@ class DefectDetector:
             return -np.inf
         return self.x0 + self.decided * self.bin_m - max(SQUAT_BACK_M, WELD_REACH_M)
 
-    def push(self, chainage_m: np.ndarray, roughness_m: np.ndarray) -> List[Defect]:
-        """Add finished bins (uniform grid, increasing); return the defects now decided."""
+    def push(self, chainage_m: np.ndarray, roughness_m: np.ndarray,
+             valid: Optional[np.ndarray] = None) -> List[Defect]:
+        """Add finished bins (uniform grid, increasing); return the defects now decided.
+
+        ``valid`` (optional, one bool per bin): bins flagged False are unknown, as NaN ones
+        are: no alert comes from a template that reaches them, and they are not learnt into
+        the background.
+        """
         if not len(chainage_m):
             return []
         if self.x0 is None:
             self.x0 = float(chainage_m[0])
-        values = np.where(np.isfinite(roughness_m), roughness_m, 0.0)
+        roughness_m = np.asarray(roughness_m, dtype=float)
+        known = np.isfinite(roughness_m)
+        if valid is not None:
+            known &= np.asarray(valid, dtype=bool)
+        values = np.where(known, roughness_m, 0.0)
         self.profile = np.concatenate([self.profile, values])
-        if len(self.profile) - len(self.ratio_weld) - self.half < self.batch:
+        self.known = np.concatenate([self.known, known])
+        if len(self.profile) - self.extended - self.half < self.batch:
             return []
         return self._decide(final=False)
 
@@ -261,29 +401,48 @@ class DefectDetector:
 
     def _decide(self, final: bool) -> List[Defect]:
         """Compute the new bins' significance and decide those far enough behind (local)."""
+        self._extend(final)
+        # Significance where every path's background is known (with a lead: seen ahead).
+        ready = min(path.ready(final) for path in self.paths) - self.offset
+        start = len(self.ratio_weld)
+        if ready > start:
+            p = self.params
+            g0, g1 = self.offset + start, self.offset + ready
+            weld = np.maximum(self.weld.z(g0, g1)[0] / p.weld_threshold_sigma,
+                              self.weld_depth.z(g0, g1)[0] / p.weld_profile_threshold_sigma)
+            squat = self.squat.z(g0, g1)[0] / p.squat_threshold_sigma
+            self.ratio_weld = np.concatenate([self.ratio_weld, weld])
+            self.ratio_squat = np.concatenate([self.ratio_squat, squat])
+        local_last = len(self.ratio_weld) if final else len(self.ratio_weld) - self.exclusion
+        last = self.offset + local_last
+        found = self._candidates(last)
+        self.decided = max(self.decided, last)
+        self._forget()
+        return found
+
+    def _extend(self, final: bool) -> None:
+        """Run the paths' templates over the bins new since the last call."""
         n = len(self.profile)                       # buffer-local indices in this block
         complete = n if final else n - self.half
-        start = len(self.ratio_weld)
+        start = self.extended
         if complete > start:
             h = self.half
             lo, hi = max(start - h, 0), min(complete + h, n)
             before = h - (start - lo)
             segment = np.concatenate([np.zeros(before), self.profile[lo:hi],
                                       np.zeros(complete + h - hi)])
+            # Beyond the data's ends the profile is taken as 0 and known (as it always was).
+            known = np.concatenate([np.ones(before, dtype=bool), self.known[lo:hi],
+                                    np.ones(complete + h - hi, dtype=bool)])
             slope = np.convolve(segment, _SLOPE, mode='same')
             count = complete - start
-            self.weld.extend(slope, h, count)
-            self.weld_depth.extend(segment, h, count)
-            self.squat.extend(slope, h, count)
-            p = self.params
-            g0, g1 = self.offset + start, self.offset + complete
-            weld = np.maximum(self.weld.z(g0, g1)[0],
-                              self.weld_depth.z(g0, g1)[0]) / p.weld_threshold_sigma
-            squat = self.squat.z(g0, g1)[0] / p.squat_threshold_sigma
-            self.ratio_weld = np.concatenate([self.ratio_weld, weld])
-            self.ratio_squat = np.concatenate([self.ratio_squat, squat])
-        local_last = len(self.ratio_weld) if final else len(self.ratio_weld) - self.exclusion
-        last = self.offset + local_last
+            self.weld.extend(slope, h, count, known)
+            self.weld_depth.extend(segment, h, count, known)
+            self.squat.extend(slope, h, count, known)
+            self.extended = complete
+
+    def _candidates(self, last: int) -> List[Defect]:
+        """Decide the bins from ``decided`` up to ``last`` (global): the defects there."""
         found = []
         span = slice(self.decided - self.offset, max(self.decided, last) - self.offset)
         candidates = np.flatnonzero((self.ratio_squat[span] >= 1.0)
@@ -309,8 +468,6 @@ class DefectDetector:
             if defect is not None:
                 self.last_detection = i
                 found.append(defect)
-        self.decided = max(self.decided, last)
-        self._forget()
         return found
 
     def _forget(self) -> None:
@@ -319,7 +476,8 @@ class DefectDetector:
         if surplus < 4 * self.keep:
             return
         self.offset += surplus
-        self.profile = self.profile[surplus:]
+        self.extended -= surplus
+        self.profile, self.known = self.profile[surplus:], self.known[surplus:]
         self.ratio_weld, self.ratio_squat = self.ratio_weld[surplus:], self.ratio_squat[surplus:]
         for path in self.paths:
             path.forget_before(self.offset)
@@ -491,11 +649,13 @@ def _check_lengths(value, source: str, key: str) -> Tuple[float, ...]:
 # name -> (low, high, low_open) of each number of DetectorParams (units in the names).
 _RANGES = {
     'weld_threshold_sigma': (0.0, 1000.0, True), 'squat_threshold_sigma': (0.0, 1000.0, True),
+    'weld_profile_threshold_sigma': (0.0, 1000.0, True),
     'min_depth_m': (0.0, 0.01, False), 'background_m': (0.0, 10000.0, True),
     'min_background_m': (0.0, 10000.0, True), 'exclusion_m': (0.0, 1000.0, False),
     'squat_max_length_m': (0.0, 10.0, True), 'weld_min_length_m': (0.0, 10.0, True),
     'severe_depth_m': (0.0, 0.01, True), 'block_m': (0.0, 1000.0, True),
-    'weld_over_squat_depth_m': (0.0, 0.01, True),
+    'weld_over_squat_depth_m': (0.0, 0.01, True), 'lead_m': (0.0, 10000.0, False),
+    'change_ratio': (1.0, 100.0, True),
 }
 
 

@@ -25,6 +25,7 @@ class Section:
     rail: str
     start_m: float
     levels_db: np.ndarray
+    valid_fraction: float = 1.0      # of the section's bins, those where the estimate holds
 
 
 class SectionLevels:
@@ -47,6 +48,7 @@ class SectionLevels:
         self.keep = keep
         self._x: List[np.ndarray] = []          # bins not yet in an emitted section
         self._r: List[np.ndarray] = []
+        self._valid: List[np.ndarray] = []
         self._defects: list = []                # detections that can reach pending sections
         self._first_m: Optional[float] = None   # start of the first section
         self._next = 0                          # index of the next section to emit
@@ -54,9 +56,15 @@ class SectionLevels:
         self._final_m = -np.inf                 # every detection below is known
         self.starts_m: List[float] = []
         self.levels_db: List[np.ndarray] = []
+        self.valid_fractions: List[float] = []
 
-    def push_bins(self, chainage_m: np.ndarray, roughness_m: np.ndarray) -> List[Section]:
-        """Add finished bins; returns the sections they (and the detections known) complete."""
+    def push_bins(self, chainage_m: np.ndarray, roughness_m: np.ndarray,
+                  valid: Optional[np.ndarray] = None) -> List[Section]:
+        """Add finished bins; returns the sections they (and the detections known) complete.
+
+        ``valid`` (bool per bin; None: all): a section's levels are those of its valid bins
+        (:func:`valid_levels_db`).
+        """
         if not len(chainage_m):
             return []
         x = np.asarray(chainage_m, dtype=float)
@@ -66,6 +74,7 @@ class SectionLevels:
             self._step_m = (self._first_m + self.section_m) - self._first_m
         self._x.append(x)
         self._r.append(np.asarray(roughness_m, dtype=float))
+        self._valid.append(np.ones(len(x), bool) if valid is None else np.asarray(valid, bool))
         self._newest_m = float(x[-1])
         return self._emit(final=False)
 
@@ -114,27 +123,56 @@ class SectionLevels:
         if count <= self._next:
             return out
         x, r = np.concatenate(self._x), np.concatenate(self._r)
+        valid = np.concatenate(self._valid)
         for k in range(self._next, count):
             x0 = self._start(k)
             inside = (x >= x0) & (x < x0 + self.section_m)
             values = bridged(r[inside], defect_zones(x[inside], self._defects))
-            levels = one_section_levels_db(values, self.bin_m, self.section_m, self.bands_m)
+            levels, fraction = valid_levels_db(values, valid[inside], self.bin_m,
+                                               self.section_m, self.bands_m)
             if self.keep:
                 self.starts_m.append(x0)
                 self.levels_db.append(levels)
-            out.append(Section(self.rail, x0, levels))
+                self.valid_fractions.append(fraction)
+            out.append(Section(self.rail, x0, levels, fraction))
         self._next = count
         end = self._start(count)
         keep = x >= end
-        self._x, self._r = [x[keep]], [r[keep]]
+        self._x, self._r, self._valid = [x[keep]], [r[keep]], [valid[keep]]
         self._defects = [d for d in self._defects
                          if d.chainage_m + max(self.reach_m, d.length_m) >= end]
         return out
 
 
+MIN_VALID_FRACTION = 0.5      # a section with fewer valid bins has no levels
+
+
+def valid_levels_db(values_m: np.ndarray, valid: np.ndarray, bin_m: float, section_m: float,
+                    bands_m: np.ndarray):
+    """Levels of a section's valid bins, and the fraction of its length that was valid.
+
+    The invalid bins count as zero (as bridged defects do) and the band powers are divided
+    by the share of the section's bins that were valid (``L + 10 log10(n / n_valid)``): the
+    levels of what was valid, not diluted by what was not. With less than
+    :data:`MIN_VALID_FRACTION` of its length valid a section has no levels (NaN).
+    """
+    n_valid = int(valid.sum())
+    fraction = min(n_valid * bin_m / section_m, 1.0) if len(valid) else 0.0
+    if fraction < MIN_VALID_FRACTION:
+        return np.full(len(bands_m), np.nan), fraction
+    known = np.where(valid | np.isnan(values_m), values_m, 0.0)
+    levels = one_section_levels_db(known, bin_m, section_m, bands_m)
+    return levels + 10.0 * np.log10(len(values_m) / n_valid), fraction
+
+
 def write_sections_csv(path, sections: Sequence[SectionLevels], support=None,
-                       sleepers: Sequence = ()) -> None:
+                       sleepers: Sequence = (), uncertainty=None) -> None:
     """``section_start_m,rail,L_<band>_db...,max_excess_db`` (dB re 1 um), rail by rail.
+
+    Then ``valid_fraction``, the share of the section's length where the estimate holds (its
+    levels are those of that share, :func:`valid_levels_db`), and, with ``uncertainty``
+    (``(rail, start_m, levels_db, valid_m) -> +-dB per band``), ``U_<band>_db``: each band
+    level's uncertainty (one standard deviation, dB).
 
     With ``support`` (the track-change monitor's profile: ``cell_m``, ``best_factor``,
     ``zones()``) two columns follow: ``track_flag`` (1: a flagged zone overlaps the section:
@@ -145,7 +183,9 @@ def write_sections_csv(path, sections: Sequence[SectionLevels], support=None,
     bands = sections[0].bands_m if sections else np.zeros(0)
     names = [f"L_{format_wavelength(b).replace(' ', '')}_db" for b in bands]
     extra = ['track_flag', 'support_factor'] if support is not None else []
-    extra += SLEEPER_COLUMNS
+    extra += SLEEPER_COLUMNS + ['valid_fraction']
+    if uncertainty is not None:
+        extra += ['U' + name[1:] for name in names]
     by_section = {(row.rail, round(row.start_m, 3)): row for row in sleepers}
     with open(path, 'w', encoding='utf-8') as stream:
         stream.write(','.join(['section_start_m', 'rail'] + names + ['max_excess_db'] + extra)
@@ -153,12 +193,18 @@ def write_sections_csv(path, sections: Sequence[SectionLevels], support=None,
         for accumulator in sections:
             starts, levels = accumulator.table()
             excesses = worst_band_excess_db(levels, bands) if len(starts) else []
-            for x0, row, excess in zip(starts, levels, excesses):
+            for x0, row, excess, fraction in zip(starts, levels, excesses,
+                                                 accumulator.valid_fractions):
                 cells = ['' if not np.isfinite(v) else f'{v:.2f}' for v in row]
                 tail = ['' if not np.isfinite(excess) else f'{excess:.2f}']
                 if support is not None:
                     tail += _support_cells(support, x0, accumulator.section_m)
                 tail += _sleeper_cells(by_section.get((accumulator.rail, round(x0, 3))))
+                tail += [f'{fraction:.3f}']
+                if uncertainty is not None:
+                    u_db = uncertainty(accumulator.rail, x0, row,
+                                       fraction * accumulator.section_m)
+                    tail += ['' if not np.isfinite(v) else f'{v:.2f}' for v in u_db]
                 stream.write(','.join([f'{x0:.1f}', accumulator.rail] + cells + tail) + '\n')
 
 

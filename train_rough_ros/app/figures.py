@@ -87,8 +87,28 @@ def _mark_true_defects(ax, defects: Sequence) -> None:
                     ha='center', va='top')
 
 
-def _draw_overview(ax, rail: str, overview, defects, summary, truth) -> None:
+def _draw_quality(ax, rail: str, stretches: Sequence, std: Optional[ProfileOverview],
+                  pixels: int) -> None:
+    """Shade where the estimate does not hold; the 95 % interval's half width as a band."""
+    if std is not None and rail in std.rails:
+        edges, _, hi = std.envelope(rail, pixels)
+        x = np.repeat(edges, 2)[1:-1]
+        half = np.repeat(hi, 2) * 1.96e6
+        known = np.isfinite(half)
+        ax.fill_between(x, np.where(known, -half, 0.0), np.where(known, half, 0.0),
+                        where=known, color='C1', alpha=0.25, linewidth=0, zorder=3,
+                        label='95 % interval of a bin (+-1.96 std, largest per pixel)')
+    spans = [(lo, hi - lo) for lo, hi, r, _ in stretches if r == rail]
+    if spans:
+        # One artist for all: a run has hundreds of short stretches (wheel flights).
+        ax.broken_barh(spans, (0.0, 1.0), transform=ax.get_xaxis_transform(), color='0.75',
+                       zorder=0, label='estimate does not hold (quality.csv)')
+
+
+def _draw_overview(ax, rail: str, overview, defects, summary, truth, stretches=(),
+                   std=None) -> None:
     pixels = int(WIDTH_IN * DPI)
+    _draw_quality(ax, rail, stretches, std, pixels)
     if truth is not None and rail in truth.overview.rails:
         _fill_envelope(ax, truth.overview, rail, pixels, color=TRUTH_COLOUR, alpha=0.7,
                        label='truth (wheel-contact profile, band-limited)')
@@ -198,13 +218,15 @@ def _draw_spectrum(ax, rail: str, summary: Dict, sections: Sequence) -> None:
 
 def roughness_figure(overview: ProfileOverview, defects: Sequence, summary: Dict, path,
                      truth: Optional[TruthOverlay] = None,
-                     sections: Sequence = ()) -> Path:
+                     sections: Sequence = (), stretches: Sequence = (),
+                     std: Optional[ProfileOverview] = None) -> Path:
     """Draw the run's roughness (overview, zooms, spectrum) and save a PNG at ``path``.
 
     ``defects``: the detections; ``summary``: the run's summary (band, titles, and the
     accuracy where evaluated); ``sections``: the rails'
     :class:`~train_rough_ros.analysis.sections.SectionLevels`, whose mean level is the
-    spectrum shown when there is no accuracy.
+    spectrum shown when there is no accuracy; ``stretches`` (``quality.csv``'s rows) are
+    shaded, ``std`` (the bins' std per rail, as an overview) drawn as a band.
     """
     rails = _rails(overview)
     height_in = 2.8 * len(rails) + 6.4
@@ -214,7 +236,7 @@ def roughness_figure(overview: ProfileOverview, defects: Sequence, summary: Dict
                                 height_ratios=[2.8] * len(rails) + [2.8, 3.6])
         for row, rail in enumerate(rails):
             _draw_overview(fig.add_subplot(grid[row, :]), rail, overview, defects, summary,
-                           truth)
+                           truth, stretches, std)
         _draw_zooms(fig, [grid[len(rails), k] for k in range(ZOOMS_SHOWN)], overview, truth)
         span = grid.ncols // max(1, len(rails))
         for col, rail in enumerate(rails):

@@ -18,7 +18,7 @@ from ..analysis.plausibility import worst_band_excess_db
 from ..analysis.sections import write_sections_csv
 from ..estimation.binning import bandpass_taps, Bins
 from ..estimation.params import EstimatorParams
-from ..io.csvio import RoughnessCsvWriter
+from ..io.csvio import ROUGHNESS_FIELDS, RoughnessCsvWriter, write_quality_csv
 from ..pipeline.consumers import BinConsumers
 from ..pipeline.support import SupportStage
 
@@ -28,14 +28,21 @@ class RunOutputs:
 
     def __init__(self, csv_path: Path, rails: List[str], params: EstimatorParams,
                  shortest_m: float, detector_params: DetectorParams, section_m: float,
-                 support: Optional[SupportStage] = None):
+                 support: Optional[SupportStage] = None, uncertainty=None):
         self.shortest_m, self.detector_params = shortest_m, detector_params
         self.top_speed_mps: Optional[float] = None
         taps = bandpass_taps(params.bin_m, params.longest_wavelength_m, shortest_m)
-        self.csv = RoughnessCsvWriter(csv_path, params.bin_m, rails)
+        # Each bin's std after the sleeper line is out (pipeline/uncertainty_stage.py).
+        self.uncertainty = uncertainty
+        fields = ROUGHNESS_FIELDS + (('valid', '%.0f'),)
+        if uncertainty is not None:
+            fields += (('std_m', '%.3e'),)
+        self.csv = RoughnessCsvWriter(csv_path, params.bin_m, rails, fields)
+        self.stretches: List = []          # (from_m, to_m, rail, reason) for quality.csv
         self.consumers = BinConsumers(rails, params.bin_m, taps, shortest_m, detector_params,
                                       section_m)
         self.overview = ProfileOverview(params.bin_m)
+        self.std_overview = ProfileOverview(params.bin_m, max_zooms=0)
         self.defects: List = []
         self.bins_written = 0
         self.support = None           # the track-change monitor's profile, if it ran
@@ -66,14 +73,22 @@ class RunOutputs:
         zooms take defects up to 25 m after their bins).
         """
         self._collect()
-        self._push_clean(self.sleepers.push(bins))
+        self._push_clean(self._with_std(self.sleepers.push(bins)))
+
+    def _with_std(self, bins: Dict[str, Bins], flush: bool = False) -> Dict[str, Bins]:
+        if self.uncertainty is None:
+            return bins
+        return self.uncertainty.push_all(bins, flush)
 
     def _push_clean(self, bins: Dict[str, Bins]) -> None:
         for rail, b in bins.items():
             if len(b.chainage_m):
+                more = {} if self.uncertainty is None else {'std_m': b.std_m}
                 self._writes.append(self._writer.submit(self.csv.push, rail, b.chainage_m,
-                                                        b.roughness_m))
+                                                        b.roughness_m, valid=b.valid, **more))
                 self.overview.push_bins(rail, b.chainage_m, b.roughness_m)
+                if b.std_m is not None:
+                    self.std_overview.push_bins(rail, b.chainage_m, b.std_m)
                 self.bins_written += len(b.chainage_m)
         while self._writes and self._writes[0].done():
             self._writes.pop(0).result()            # raise what went wrong, if anything
@@ -86,6 +101,7 @@ class RunOutputs:
             found, _ = job.result()
             self._found(found)
         self._detecting = []
+        self.stretches += self.consumers.take_stretches()
 
     def _found(self, defects) -> None:
         # The voids found, and the welds/squats not within one (pipeline/support.py).
@@ -96,7 +112,7 @@ class RunOutputs:
     def close(self) -> None:
         """End of the run: last detections and sections, the CSV's last rows."""
         self._collect()
-        self._push_clean(self.sleepers.flush())
+        self._push_clean(self._with_std(self.sleepers.flush(), flush=True))
         self._collect()
         self._pool.shutdown()
         for job in self._writes:
@@ -105,17 +121,45 @@ class RunOutputs:
         found, _ = self.consumers.finish()
         self._found(found)
         self.defects.sort(key=lambda d: d.chainage_m)
+        self.stretches = sorted(self.stretches + self.consumers.take_stretches(final=True))
         self.overview.finish()
+        self.std_overview.finish()
         self.csv.close()
         if not self.bins_written:
             from ..errors import UserError
             raise UserError('no roughness could be estimated (is the train moving?)')
 
     def write_tables(self, out_dir: Path, summary: Dict) -> None:
-        """Write ``defects.csv`` and ``sections.csv``."""
+        """Write ``defects.csv``, ``sections.csv`` and ``quality.csv``."""
         write_defects_csv(out_dir / 'defects.csv', self.defects)
+        write_quality_csv(out_dir / 'quality.csv', self.stretches)
         write_sections_csv(out_dir / 'sections.csv', list(self.consumers.sections.values()),
-                           self.support, self.sleepers.rows)
+                           self.support, self.sleepers.rows, self._section_uncertainty())
+
+    def _section_uncertainty(self):
+        """Return the +-dB of a section's levels at the speed in its middle (None: no std)."""
+        stage = self.uncertainty
+        if stage is None:
+            return None
+
+        def u_db(rail, start_m, levels_db, valid_m):
+            speed = float(stage.speed_at(np.array([start_m + 0.5 * self.consumers.section_m]))[0])
+            return stage.section_uncertainty_db(rail, self.bands, levels_db, valid_m, speed)
+        return u_db
+
+    def quality_summary(self) -> Dict:
+        """Return the ``quality`` entry of ``summary.json``: how much held, and why not."""
+        per_rail = {}
+        for rail, fraction in self.consumers.valid_fractions().items():
+            lengths: Dict[str, float] = {}
+            for lo, hi, r, why in self.stretches:
+                if r == rail:
+                    lengths[why] = lengths.get(why, 0.0) + (hi - lo)
+            per_rail[rail] = {'valid_fraction': round(fraction, 4) if fraction == fraction
+                              else None,
+                              'invalid_m_by_reason': {k: round(v, 2) for k, v in
+                                                      sorted(lengths.items())}}
+        return {'quality': per_rail}
 
     def section_summary(self) -> Dict:
         """Return the ``sections`` entry of ``summary.json``."""
@@ -132,7 +176,8 @@ class RunOutputs:
         sections = list(self.consumers.sections.values())
         if roughness:
             roughness_figure(self.overview, self.defects, summary, out_dir / 'roughness.png',
-                             sections=sections)
+                             sections=sections, stretches=self.stretches,
+                             std=self.std_overview)
         sections_figure(sections, out_dir / 'sections.png')
         if any(np.isfinite(row.line_um) for row in self.sleepers.rows):
             support_figure(self.sleepers.rows, out_dir / 'support.png')

@@ -233,7 +233,7 @@ def _refine(run, tmp: Path, params: EstimatorParams,
     support = SupportStage.for_model(rails, params.bin_m, shortest_m, run.estimator.linear_model,
                                      load_track(params.track), section_m=params.section_m)
     outputs = RunOutputs(tmp / 'roughness.csv', rails, params, shortest_m, detector_params,
-                         params.section_m, support)
+                         params.section_m, support, _uncertainty(run, shortest_m, params))
     outputs.top_speed_mps = top_speed
     for bins in run.estimator.refined(shortest_m):
         outputs.push(bins)
@@ -241,6 +241,20 @@ def _refine(run, tmp: Path, params: EstimatorParams,
     run.estimator.history.close()
     shutil.rmtree(tmp / '.history', ignore_errors=True)
     return outputs
+
+
+def _uncertainty(run, shortest_m: float, params: EstimatorParams):
+    """Make the per-bin std stage of the refined bins: their band, the speed by chainage."""
+    from ..estimation.binning import bandpass_taps
+    from ..pipeline.uncertainty_stage import UncertaintyStage
+    odometry = run.estimator.history.odometry()
+    chainage_m = run.estimator._chainage(odometry[:, 1], run.estimator.scale_error)
+    order = np.argsort(chainage_m, kind='stable')
+
+    def speed_at(x_m: np.ndarray) -> np.ndarray:
+        return np.interp(x_m, chainage_m[order], odometry[order, 2])
+    taps = bandpass_taps(params.bin_m, params.longest_wavelength_m, shortest_m)
+    return UncertaintyStage(run.estimator, speed_at, shortest_m, taps)
 
 
 def _finish(bag_dir: Path, tmp: Path, summary: Dict, outputs: RunOutputs, figure: bool,

@@ -101,11 +101,39 @@ def _sections_part(out_dir: Path) -> str:
     path = out_dir / 'sections.csv'
     rows = read_rows(path) if path.is_file() else []
     if rows:
-        header = list(rows[0])
+        # Each band level with its uncertainty (U_<band>_db) in one cell: "L ± U".
+        header = [h for h in rows[0] if not h.startswith('U_')]
         shown = rows[:MAX_TABLE_ROWS]
-        part += _table(header, [[r[h] for h in header] for r in shown], table_id='sections')
+        part += ('<p>Band levels in dB re 1 um, ± one standard deviation against the '
+                 'section\'s own roughness; <code>valid_fraction</code>: the share of the '
+                 'section where the estimate held (its levels are those of that share).</p>')
+        part += _table(header, [[_with_uncertainty(r, h) for h in header] for r in shown],
+                       table_id='sections')
         part += _more(rows, len(shown), 'sections.csv')
     return part
+
+
+def _with_uncertainty(row, column: str) -> str:
+    """Return a band level with its uncertainty (``U_<band>_db``) where both are known."""
+    value, u = row[column], row.get('U' + column[1:]) if column.startswith('L_') else None
+    return f'{value} ± {u}' if value and u else value
+
+
+def _quality_part(out_dir: Path, summary) -> str:
+    """Where the estimate holds: valid share per rail, metres per reason, the stretches."""
+    quality = summary.get('quality')
+    if not quality:
+        return ''
+    reasons = sorted({k for q in quality.values() for k in q['invalid_m_by_reason']})
+    cells = [[rail, '' if q['valid_fraction'] is None else f"{100 * q['valid_fraction']:.1f}"]
+             + [f"{q['invalid_m_by_reason'].get(k, 0.0):.1f}" for k in reasons]
+             for rail, q in quality.items()]
+    part = ('<h2>Where the estimate holds</h2><p>Bins outside these stretches are valid '
+            '(<code>roughness.csv: &lt;rail&gt;_valid</code>); their standard deviation is '
+            '<code>&lt;rail&gt;_std_m</code>, the band in the figure. The stretches are in '
+            '<code>quality.csv</code>; the figure shades them.</p>')
+    return part + _table(['rail', 'valid (%)'] + [f'{k} (m)' for k in reasons], cells,
+                         table_id='quality')
 
 
 def _calibration_part(out_dir: Path, summary) -> str:
@@ -158,6 +186,7 @@ def write_report(out_dir) -> Path:
     parts.append('<h2>Roughness versus chainage</h2>' +
                  _image(out_dir / 'roughness.png', 'roughness versus chainage'))
     parts.append(_defects_part(out_dir, summary))
+    parts.append(_quality_part(out_dir, summary))
     parts.append(_sections_part(out_dir))
     parts.append(_calibration_part(out_dir, summary))
     page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Rail roughness '

@@ -55,6 +55,7 @@ def run_summary(bag_dir: Path, vehicle, params, run, stream, outputs, stages,
                                   est.covariances.r[0])
     summary['assumed_defaults'] = assumed_defaults(summary)
     summary.update(outputs.section_summary())
+    summary.update(outputs.quality_summary())
     summary['warnings'] = list(stream.warnings) + plausibility_warnings(
         outputs.levels, outputs.bands, params.track)
     return summary

@@ -12,21 +12,43 @@
    length, is compensated exactly, and every output bin depends only on the raw bins within
    half a filter length, so chunked (live) and one-shot (offline) processing agree.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .dsp import fft_convolve, firwin_bandpass
+from . import quality
 from ..model.vehicle import rail_of_wheel
 
 
 @dataclass
 class Bins:
-    """Finished bins of one rail: chainage (m) and band-limited roughness (m)."""
+    """Finished bins of one rail: chainage (m), band-limited roughness (m), and per bin.
+
+    ``flags`` (uint8, :mod:`.quality`: 0 where the estimate holds) and ``std_m`` (the
+    roughness's standard deviation, m) where the producer gives them, else None.
+    """
 
     chainage_m: np.ndarray
     roughness_m: np.ndarray
+    flags: Optional[np.ndarray] = None
+    std_m: Optional[np.ndarray] = None
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Whether each bin holds (its flags 0 and its value finite)."""
+        finite = np.isfinite(self.roughness_m)
+        return finite if self.flags is None else finite & (self.flags == 0)
+
+    def take(self, index) -> 'Bins':
+        """Return the bins at ``index`` (a slice, indices or a mask), every field alike."""
+        return Bins(*[None if a is None else a[index] for a in
+                      (self.chainage_m, self.roughness_m, self.flags, self.std_m)])
+
+    def with_roughness(self, roughness_m: np.ndarray) -> 'Bins':
+        """Return the same bins with other values (e.g. a component taken out)."""
+        return replace(self, roughness_m=roughness_m)
 
 
 def bandpass_taps(bin_m: float, longest_m: float, shortest_m: float,
@@ -59,27 +81,46 @@ class WheelGrid:
         self.bin_m, self.origin_m, self.max_gap_m = bin_m, origin_m, max_gap_m
         self.last_x: Optional[float] = None
         self.last_r = 0.0
+        self.last_flags = 0
+        self.carry = 0              # flags of samples left out since the last one kept
 
-    def add(self, x_m: np.ndarray, r_m: np.ndarray) -> Tuple[int, np.ndarray]:
-        """Take samples (chainage increasing); return (first bin index, values) they complete."""
-        keep = np.isfinite(x_m) & np.isfinite(r_m)
+    def add(self, x_m: np.ndarray, r_m: np.ndarray,
+            flags: Optional[np.ndarray] = None) -> Tuple[int, np.ndarray, np.ndarray]:
+        """Take samples (chainage increasing); return (first bin, values, flags) they complete.
+
+        A sample with a NaN value is left out (the bins bridge it, or are NaN past
+        ``max_gap_m``); its flags go to the bins between its kept neighbours
+        (:func:`.quality.flags_of_gaps`). A bin's flags are those of the two samples it is
+        interpolated from.
+        """
+        flags = np.zeros(len(x_m), np.uint8) if flags is None else flags
+        finite_x = np.isfinite(x_m)
+        x_m, r_m, flags = x_m[finite_x], r_m[finite_x], flags[finite_x]
+        f, gaps, self.carry = quality.flags_of_gaps(r_m, flags, self.carry)
+        keep = np.isfinite(r_m)
         x_m, r_m = x_m[keep], r_m[keep]
         if self.last_x is not None:
             x_m = np.concatenate([[self.last_x], x_m])
             r_m = np.concatenate([[self.last_r], r_m])
+            f = np.concatenate([[self.last_flags], f]).astype(np.uint8)
+            gaps = np.concatenate([[0], gaps]).astype(np.uint8)
+        empty = np.zeros(0), np.zeros(0, np.uint8)
         if len(x_m) < 2:
             if len(x_m):
-                self.last_x, self.last_r = float(x_m[-1]), float(r_m[-1])
-            return 0, np.zeros(0)
+                self.last_x, self.last_r, self.last_flags = float(x_m[-1]), float(r_m[-1]), \
+                    int(f[-1])
+            return (0,) + empty
         forward = np.concatenate([[True], np.diff(x_m) > 0])
-        x_m, r_m = x_m[forward], r_m[forward]
+        x_m, r_m, f, gaps = x_m[forward], r_m[forward], f[forward], gaps[forward]
         first = int(np.floor((x_m[0] - self.origin_m) / self.bin_m)) + 1
         last = int(np.floor((x_m[-1] - self.origin_m) / self.bin_m))
-        self.last_x, self.last_r = float(x_m[-1]), float(r_m[-1])
+        self.last_x, self.last_r, self.last_flags = float(x_m[-1]), float(r_m[-1]), int(f[-1])
         if last < first:
-            return first, np.zeros(0)
+            return (first,) + empty
         grid = self.origin_m + self.bin_m * np.arange(first, last + 1)
         values = np.interp(grid, x_m, r_m)
+        after = np.clip(np.searchsorted(x_m, grid, side='left'), 1, len(x_m) - 1)
+        bin_flags = f[after - 1] | f[after] | gaps[after]
         # Bins strictly inside a sample interval longer than max_gap_m are not known (rare:
         # a wheel left out for a while); finding them this way costs nothing when there are none.
         wide = np.flatnonzero(np.diff(x_m) > self.max_gap_m)
@@ -87,11 +128,12 @@ class WheelGrid:
         stops = np.searchsorted(grid, x_m[wide + 1], side='left')
         for a, b in zip(starts, stops):
             values[a:b] = np.nan
-        return first, values
+        return first, values, bin_flags
 
     def break_gap(self) -> None:
         """Do not interpolate between what came before and what comes next."""
         self.last_x = None
+        self.carry = 0
 
 
 class RailFuser:
@@ -104,9 +146,15 @@ class RailFuser:
         self.bin_m, self.origin_m = bin_m, origin_m
         self.taps = taps
         self.half = len(taps) // 2
+        # A flight's and a gap's edge widen by these many bins (within the half length read).
+        self.flight_bins = (min(self.half, int(round(quality.FLIGHT_LEAD_M / bin_m))),
+                            min(self.half, int(round(quality.FLIGHT_MARGIN_M / bin_m))))
+        self.edge_bins = int(round(quality.EDGE_FRACTION_OF_HALF * self.half))
         self.base = None            # bin index of the first element of the buffers
         self.sum = np.zeros(0)
         self.weight = np.zeros(0)
+        self.flags_have = np.zeros(0, np.uint8)      # flags of the wheels giving a value
+        self.flags_missing = np.zeros(0, np.uint8)   # flags of the wheels that did not
         self.raw_final = None       # bins below this index have all their wheels' data
         self.end = None             # one past the last bin any wheel has written
         self.out_next = None        # next bin index to output
@@ -125,60 +173,95 @@ class RailFuser:
             extra = max(need - len(self.sum), len(self.sum), 1024)
             self.sum = np.concatenate([self.sum, np.zeros(extra)])
             self.weight = np.concatenate([self.weight, np.zeros(extra)])
+            self.flags_have = np.concatenate([self.flags_have, np.zeros(extra, np.uint8)])
+            self.flags_missing = np.concatenate([self.flags_missing,
+                                                 np.zeros(extra, np.uint8)])
 
-    def add(self, wheel: int, first: int, values: np.ndarray) -> None:
-        """Add one wheel's interpolated values for bins ``first, first + 1, ...``."""
+    def add(self, wheel: int, first: int, values: np.ndarray,
+            flags: Optional[np.ndarray] = None) -> None:
+        """Add one wheel's interpolated values (and flags) for bins ``first, first + 1, ...``."""
         if not len(values):
             return
+        flags = np.zeros(len(values), np.uint8) if flags is None else flags
         self._grow(first, first + len(values))
         start = first - self.base
         if start < 0:
-            values, start = values[-start:], 0
+            values, flags, start = values[-start:], flags[-start:], 0
         valid = np.isfinite(values)
         w = self.weights[wheel]
-        self.sum[start:start + len(values)] += np.where(valid, values, 0.0) * w
-        self.weight[start:start + len(values)] += valid * w
+        span = slice(start, start + len(values))
+        self.sum[span] += np.where(valid, values, 0.0) * w
+        self.weight[span] += valid * w
+        self.flags_have[span] |= np.where(valid, flags, 0).astype(np.uint8)
+        self.flags_missing[span] |= np.where(valid, 0, flags).astype(np.uint8)
 
-    def advance(self, final_up_to: int, flush: bool = False) -> Tuple[np.ndarray, np.ndarray]:
-        """Mark raw bins below ``final_up_to`` final; return (chainage_m, roughness_m) ready.
+    def advance(self, final_up_to: int, flush: bool = False) -> Bins:
+        """Mark raw bins below ``final_up_to`` final; return the bins now ready.
 
         Output bin ``i`` needs raw bins ``i - half .. i + half``; with ``flush`` the profile
-        ends at ``final_up_to`` (zeros beyond, as in :func:`apply_bandpass`).
+        ends at ``final_up_to`` (zeros beyond, as in :func:`apply_bandpass`). Its flags are
+        its raw bin's, a flight's widened by ``flight_bins``, and :data:`quality.STARTUP`
+        within ``edge_bins`` of a gap (:data:`quality.NO_DATA`: no wheel there, or beyond the
+        ends), both within that read.
         """
+        empty = Bins(np.zeros(0), np.zeros(0), np.zeros(0, np.uint8))
         if self.base is None:
-            return np.zeros(0), np.zeros(0)
+            return empty
         final_up_to = min(final_up_to, self.end)
         self.raw_final = max(self.raw_final, final_up_to)
         last_out = self.raw_final if flush else self.raw_final - self.half
         if last_out <= self.out_next:
-            return np.zeros(0), np.zeros(0)
+            return empty
         lo = self.out_next - self.half
         hi = last_out + self.half
-        raw = self._raw(lo, min(hi, self.raw_final))
-        raw = np.concatenate([raw, np.zeros(hi - lo - len(raw))])
+        raw, raw_flags = self._raw(lo, min(hi, self.raw_final))
+        beyond = hi - lo - len(raw)
+        raw = np.concatenate([raw, np.zeros(beyond)])
+        raw_flags = np.concatenate([raw_flags, np.full(beyond, quality.NO_DATA, np.uint8)])
         valid = np.isfinite(raw)
         filtered = fft_convolve(np.where(valid, raw, 0.0), self.taps, mode='valid')
         filtered[~valid[self.half:len(raw) - self.half]] = np.nan
         index = np.arange(self.out_next, last_out)
         self.out_next = last_out
         self._trim(self.out_next - self.half)
-        return self.origin_m + self.bin_m * index, filtered
+        return Bins(self.origin_m + self.bin_m * index, filtered,
+                    self._widened(raw_flags)[self.half:len(raw) - self.half])
 
-    def _raw(self, lo: int, hi: int) -> np.ndarray:
-        """Fused raw values of bins ``lo .. hi-1`` (NaN where no wheel, or before the base)."""
+    def _widened(self, raw_flags: np.ndarray) -> np.ndarray:
+        """Raw flags with a flight's and a gap's stretch widened (see :meth:`advance`)."""
+        out = raw_flags.copy()
+        flight = (raw_flags & quality.WHEEL_FLIGHT) != 0
+        if flight.any():
+            out[quality.dilate(flight, *self.flight_bins)] |= quality.WHEEL_FLIGHT
+        gap = (raw_flags & quality.NO_DATA) != 0
+        if gap.any():
+            # Near a gap the band-pass reads zeros: the edge settles like a start-up.
+            out[quality.dilate(gap, self.edge_bins, self.edge_bins) & ~gap] |= quality.STARTUP
+        return out
+
+    def _raw(self, lo: int, hi: int) -> Tuple[np.ndarray, np.ndarray]:
+        """Fused raw values and flags of bins ``lo .. hi-1`` (NaN where no wheel).
+
+        A bin's flags are those of the wheels that gave it its value; where none did (or
+        before the base), those of the wheels that had none, and :data:`quality.NO_DATA`.
+        """
         out = np.full(hi - lo, np.nan)
+        flags = np.full(hi - lo, quality.NO_DATA, np.uint8)
         a, b = max(lo, self.base), min(hi, self.base + len(self.sum))
         if b > a:
-            w = self.weight[a - self.base:b - self.base]
+            span = slice(a - self.base, b - self.base)
+            w = self.weight[span]
             with np.errstate(invalid='ignore', divide='ignore'):
-                out[a - lo:b - lo] = np.where(w > 0, self.sum[a - self.base:b - self.base] / w,
-                                              np.nan)
-        return out
+                out[a - lo:b - lo] = np.where(w > 0, self.sum[span] / w, np.nan)
+            flags[a - lo:b - lo] = np.where(w > 0, self.flags_have[span],
+                                            self.flags_missing[span] | quality.NO_DATA)
+        return out, flags
 
     def _trim(self, keep_from: int) -> None:
         cut = keep_from - self.base
         if cut > 100_000:        # trim in large steps: cheap, and bounded memory on long runs
             self.sum, self.weight = self.sum[cut:], self.weight[cut:]
+            self.flags_have, self.flags_missing = self.flags_have[cut:], self.flags_missing[cut:]
             self.base += cut
 
 
@@ -216,13 +299,20 @@ class ChainageBinner:
         self.fusers = {rail: RailFuser(ws, weights, bin_m, origin_m, taps)
                        for rail, ws in self.rails.items()}
 
-    def add(self, x_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray) -> None:
-        """Add samples: reference chainage (n,), inputs (n, wheels), moving mask (n,)."""
+    def add(self, x_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray,
+            flags: Optional[np.ndarray] = None) -> None:
+        """Add samples: reference chainage (n,), inputs (n, wheels), moving mask (n,).
+
+        ``flags`` (n, wheels) uint8 (:mod:`.quality`; None: all valid). Samples not moving
+        are left out, their bins flagged :data:`quality.SPEED_BELOW_MINIMUM`.
+        """
+        slow = np.where(moving, 0, quality.SPEED_BELOW_MINIMUM).astype(np.uint8)
         for i, w in enumerate(self.wheels):
             fuser = self.fusers[rail_of_wheel(w)]
-            for a, b in runs_of(moving):
-                first, values = self.grids[w].add(x_m[a:b] + self.offsets_m[w], r_m[a:b, i])
-                fuser.add(w, first, values)
+            wheel_flags = slow if flags is None else flags[:, i] | slow
+            first, values, bin_flags = self.grids[w].add(
+                x_m + self.offsets_m[w], np.where(moving, r_m[:, i], np.nan), wheel_flags)
+            fuser.add(w, first, values, bin_flags)
 
     def advance(self, latest_x_m: float) -> Dict[str, Bins]:
         """Return the bins final once the reference point has reached ``latest_x_m``."""
@@ -230,9 +320,9 @@ class ChainageBinner:
         for rail, fuser in self.fusers.items():
             trailing = latest_x_m + min(self.offsets_m[w] for w in self.rails[rail])
             final_bin = int(np.floor((trailing - self.origin_m) / self.bin_m)) - 1
-            x, values = fuser.advance(final_bin)
-            if len(x):
-                out[rail] = Bins(x, values)
+            bins = fuser.advance(final_bin)
+            if len(bins.chainage_m):
+                out[rail] = bins
         return out
 
     def flush(self) -> Dict[str, Bins]:
@@ -240,9 +330,9 @@ class ChainageBinner:
         out = {}
         for rail, fuser in self.fusers.items():
             final = fuser.end if fuser.end is not None else 0
-            x, values = fuser.advance(final, flush=True)
-            if len(x):
-                out[rail] = Bins(x, values)
+            bins = fuser.advance(final, flush=True)
+            if len(bins.chainage_m):
+                out[rail] = bins
         return out
 
     def break_gap(self) -> None:
@@ -255,9 +345,58 @@ def merge_bins(a: Dict[str, Bins], b: Dict[str, Bins]) -> Dict[str, Bins]:
     """Concatenate two sets of bins per rail (``b`` after ``a``)."""
     out = dict(a)
     for rail, bins in b.items():
-        if rail in out:
-            out[rail] = Bins(np.concatenate([out[rail].chainage_m, bins.chainage_m]),
-                             np.concatenate([out[rail].roughness_m, bins.roughness_m]))
-        else:
-            out[rail] = bins
+        out[rail] = concatenate_bins([out[rail], bins]) if rail in out else bins
     return out
+
+
+def concatenate_bins(parts: Sequence[Bins]) -> Bins:
+    """Join consecutive bins; a field kept only if every part has it."""
+    fields = []
+    for name in ('chainage_m', 'roughness_m', 'flags', 'std_m'):
+        arrays = [getattr(p, name) for p in parts]
+        fields.append(None if any(a is None for a in arrays) else np.concatenate(arrays))
+    return Bins(*fields)
+
+
+class BinCarrier:
+    """Keeps the bins' per-bin fields (flags, std) while a stage holds their values.
+
+    A stage that takes bins and hands out (some of) them later with other values (the
+    sleeper-line removal) passes only chainage and roughness; ``put`` the bins going in,
+    ``attach`` the ones coming out to get their flags and std back, matched by chainage.
+    """
+
+    def __init__(self, bin_m: float):
+        self.bin_m = bin_m
+        self.chainage_m = np.zeros(0)
+        self.flags: Optional[np.ndarray] = None
+        self.std_m: Optional[np.ndarray] = None
+
+    def put(self, bins: Bins) -> None:
+        """Keep the fields of ``bins`` (increasing chainage, after those kept)."""
+        self.chainage_m = np.concatenate([self.chainage_m, bins.chainage_m])
+        for name in ('flags', 'std_m'):
+            new = getattr(bins, name)
+            if new is not None:
+                old = getattr(self, name)
+                old = np.zeros(len(self.chainage_m) - len(new), new.dtype) if old is None else old
+                setattr(self, name, np.concatenate([old, new]))
+
+    def attach(self, bins: Bins) -> Bins:
+        """Return ``bins`` with the fields kept for their chainages; forget those before."""
+        if not len(bins.chainage_m) or not len(self.chainage_m):
+            return bins
+        at = np.clip(np.searchsorted(self.chainage_m, bins.chainage_m - 0.5 * self.bin_m),
+                     0, len(self.chainage_m) - 1)
+        found = np.abs(self.chainage_m[at] - bins.chainage_m) < 0.5 * self.bin_m
+        out = bins
+        if self.flags is not None:
+            out = replace(out, flags=np.where(found, self.flags[at], quality.NO_DATA)
+                          .astype(np.uint8))
+        if self.std_m is not None:
+            out = replace(out, std_m=np.where(found, self.std_m[at], np.nan))
+        keep = int(at[-1]) + 1
+        self.chainage_m = self.chainage_m[keep:]
+        self.flags = None if self.flags is None else self.flags[keep:]
+        self.std_m = None if self.std_m is None else self.std_m[keep:]
+        return out

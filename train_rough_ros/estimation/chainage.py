@@ -179,8 +179,8 @@ class ScaleStage:
         """Add samples at uncorrected reference chainage (n,), inputs (n, wheels)."""
         for i, w in enumerate(self.wheels):
             for a, b in runs_of(moving):
-                first, values = self.grids[w].add(x_raw_m[a:b] + self.offsets_m[w],
-                                                  r_m[a:b, i])
+                first, values, _ = self.grids[w].add(x_raw_m[a:b] + self.offsets_m[w],
+                                                     r_m[a:b, i])
                 self.store[w].put(first, values)
 
     def calibrate(self) -> Optional[float]:

@@ -55,6 +55,20 @@ def _lti_run(F, drive, z, n_state, out):
     return current
 
 
+def _averaged(values: np.ndarray, previous: Optional[np.ndarray]):
+    """Mean of each row and the one before (``previous`` before the first); returns the new last.
+
+    The readout of a filter on a Tustin model carries the undamped oscillation at Nyquist
+    that its zero at ``z = -1`` leaves (the band-pass removes it from the roughness later);
+    the two-sample mean, the trapezoidal rule's own, cancels it (measured on the contact's
+    deflection: 25 um rms above 400 Hz, against ~10 um in the band).
+    """
+    if not len(values):
+        return values, previous
+    before = np.vstack([values[:1] if previous is None else previous[None, :], values[:-1]])
+    return 0.5 * (values + before), values[-1].copy()
+
+
 def warm_up() -> None:
     """Load the compiled filter loop now (from numba's cache: ~0.2 s on its first call).
 
@@ -95,7 +109,8 @@ class DualKalmanFilter:
     """Time-varying DKF; ``step`` one sample, ``run`` many. ``mask`` marks present outputs."""
 
     def __init__(self, ss: StateSpace, cov: Covariances, p0_var: float = 1e-8,
-                 x0_var: float = 0.0):
+                 x0_var: float = 0.0, readout: Optional[np.ndarray] = None):
+        self.readout, self.last_readout, self._previous = readout, None, None
         self.A, self.B, self.C, self.D = ss.A, ss.B, ss.C, ss.D
         n, m = ss.A.shape[0], ss.B.shape[1]
         self.Q_p = np.diag(np.broadcast_to(cov.q_p, (m,)).astype(float))
@@ -128,10 +143,18 @@ class DualKalmanFilter:
         return self.p.copy()
 
     def run(self, Y: np.ndarray) -> np.ndarray:
-        """Filter ``Y`` (n_samples, n_out), NaN where a sample is missing; returns inputs."""
+        """Filter ``Y`` (n_samples, n_out), NaN where a sample is missing; returns inputs.
+
+        With a :attr:`readout` (rows on ``[x; p]``), :attr:`last_readout` holds its values.
+        """
         out = np.empty((len(Y), self.B.shape[1]))
+        states = np.empty((len(Y), len(self.x) + out.shape[1]))
         for k, y in enumerate(Y):
             out[k] = self.step(y)
+            states[k] = np.concatenate([self.x, self.p])
+        if self.readout is not None:
+            self.last_readout, self._previous = _averaged(states @ self.readout.T,
+                                                          self._previous)
         return out
 
 
@@ -178,8 +201,10 @@ class SteadyStateDKF:
     """
 
     def __init__(self, ss: StateSpace, cov: Covariances, max_hold: int = 5,
-                 recover: int = 500):
+                 recover: int = 500, readout: Optional[np.ndarray] = None):
         self.ss, self.cov, self.max_hold, self.recover = ss, cov, max_hold, recover
+        # Rows on z = [x; p] evaluated at every sample (the contact's deflection, contact.py).
+        self.readout, self.last_readout, self._previous = readout, None, None
         self.n, self.m = ss.A.shape[0], ss.B.shape[1]
         self.z = np.zeros(self.n + self.m)
         G_p, G_x, self._P_p, self._P_x = cached(
@@ -228,8 +253,16 @@ class SteadyStateDKF:
         if len(Y):
             self._last = np.where(measured[-1], Y[-1], self._last)
             self._missing_run = np.where(measured[-1], 0, self._missing_run)
-        out = np.empty((len(Y), self.m))
-        self.z = _lti_run(self.F, np.ascontiguousarray(Y @ self.H.T), self.z, self.n, out)
+        drive = np.ascontiguousarray(Y @ self.H.T)
+        if self.readout is None:
+            out = np.empty((len(Y), self.m))
+            self.z = _lti_run(self.F, drive, self.z, self.n, out)
+        else:
+            states = np.empty((len(Y), self.n + self.m))
+            self.z = _lti_run(self.F, drive, self.z, 0, states)
+            out = states[:, self.n:].copy()
+            self.last_readout, self._previous = _averaged(states @ self.readout.T,
+                                                          self._previous)
         self._count += len(Y)
         m = min(self.m, blank_mask.shape[1])
         self.last_unknown = np.zeros(out.shape, dtype=bool)

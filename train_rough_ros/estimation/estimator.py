@@ -35,14 +35,19 @@ import numpy as np
 
 from ..model import linear as mdl
 from .chainage import OdometryBuffer, ScaleStage
-from ..model.discretize import BAND_FRACTION_OF_FS, band_rate_hz, discrete_model
+from ..model.discretize import BAND_FRACTION_OF_FS, band_rate_hz, discrete_model, \
+    leak_equalizer_taps
 from .dsp import butter2_highpass_sos, sosfilt
 from .dkf import Covariances, DualKalmanFilter, SteadyStateDKF
+from .smoother import FixedLagSmoother
 from .params import EstimatorParams
 from .preprocess import BiasRemover
 from .cache import cached
 from .binning import bandpass_taps, Bins, ChainageBinner, merge_bins, rails_of_wheels
+from .contact import deflection_readout, flight_deflection_m
+from .leak import LeakEqualizer
 from .history import History
+from . import quality
 from ..model.track_file import load_track
 from ..model.vehicle import rail_of_wheel, Vehicle
 
@@ -115,6 +120,7 @@ class FilterModel:
     linear: object = field(repr=False)
     ss: object = field(repr=False)
     template: object = field(repr=False)
+    flight_deflection_m: Optional[np.ndarray] = field(default=None, repr=False)
 
 
 @dataclass
@@ -171,7 +177,7 @@ class RoughnessEstimator:
                                        q_x=params.q_x, r=np.full(len(vehicle.sensors), r))
         self._set_model(self.prepare_model(vehicle, load_track(params.track)))
         self.filter = self._new_filter()
-        self._index = 0                          # samples filtered so far
+        self._start_stages()
         self._switch: Optional[_Switching] = None
         self.switches: List[ModelSwitch] = []
         steady = SteadyStateDKF(self.ss, self.covariances) if params.filter == 'time_varying' \
@@ -182,6 +188,7 @@ class RoughnessEstimator:
         # (-60 dB) would otherwise leak it at the level of the roughness itself.
         self._drift_sos = butter2_highpass_sos(params.drift_highpass_hz, fs_hz)
         self._drift_zi = np.zeros((self._drift_sos.shape[0], 2, len(self.inputs)))
+        self._flight_zi = np.zeros_like(self._drift_zi)     # the contact deflection's
         self.odometry = OdometryBuffer(params.chainage_source)
         offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)
         self.offsets = {w: float(offsets[w]) for w in self.inputs}
@@ -202,6 +209,7 @@ class RoughnessEstimator:
         self.counters = Counters()
         self._pending_t = np.zeros(0)
         self._pending_r = np.zeros((0, len(self.inputs)))
+        self._pending_flags = np.zeros((0, len(self.inputs)), np.uint8)
         self._last_t: Optional[float] = None
         self.history = history
         # Offline runs bin again at the end (refined) and need no streamed bins.
@@ -209,6 +217,22 @@ class RoughnessEstimator:
         self._calibration_worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='scale') \
             if self.calibrating and not stream_output else None
         self._calibration_jobs: List = []
+
+    def _start_stages(self) -> None:
+        """Set up what follows the filter: the lags, the equaliser, the flags' counters."""
+        self._index = 0                          # samples filtered so far
+        self._since_start = 0                    # samples since the filter (re)started
+        # One side instrumented: the other rail's leak through the wheelsets' roll equalised
+        # (leak.py), the rows then come its delay later; its half taps settle with the start.
+        taps = leak_equalizer_taps(self.linear_model, self.inputs, self.fs_hz) \
+            if self.params.other_rail_equalizer else None
+        self._equalizer = LeakEqualizer(taps) if taps is not None else None
+        self._startup_n = int(round(quality.STARTUP_S * self.fs_hz)) + \
+            (self._equalizer.delay if self._equalizer is not None else 0)
+        self._lag_n = self._lag_samples()
+        self._lag_t = np.full(self._lag_n, np.nan)       # stamps of the smoother's lag
+        # Live, set by the model's self-calibration while it has not converged.
+        self.calibration_pending = False
 
     def prepare_model(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> FilterModel:
         """Build the filter's model of ``vehicle`` on ``track`` (None: rigid), gains included.
@@ -219,13 +243,26 @@ class RoughnessEstimator:
         """
         linear, ss = filter_model(vehicle, self.params.model, self.fs_hz,
                                   self.params.discretization, tuple(self.inputs), track)
+        # The contact's deflection, for the model's own contact force (wheel flight).
+        readout = deflection_readout(linear, ss, self.inputs)
         if self.params.filter == 'time_varying':
-            template = DualKalmanFilter(ss, self.covariances, p0_var=1e-8)
+            template = DualKalmanFilter(ss, self.covariances, p0_var=1e-8, readout=readout)
+        elif self.params.filter == 'smoother':
+            template = FixedLagSmoother(ss, self.covariances, recover=int(1.5 * self.fs_hz),
+                                        lag_samples=self._lag_samples(), readout=readout)
         else:
             # After a gap the error left in the filter decays with the 1 Hz drift high-pass
             # (tau ~0.16 s): 1.5 s brings a 20 mm disturbance below 2 um.
-            template = SteadyStateDKF(ss, self.covariances, recover=int(1.5 * self.fs_hz))
-        return FilterModel(vehicle, track, linear, ss, template)
+            template = SteadyStateDKF(ss, self.covariances, recover=int(1.5 * self.fs_hz),
+                                      readout=readout)
+        return FilterModel(vehicle, track, linear, ss, template, flight_deflection_m(
+            linear, self.inputs, quality.FLIGHT_LOAD_FRACTION))
+
+    def _lag_samples(self) -> int:
+        """Return the smoother's lag in samples (0 for the filters)."""
+        if self.params.filter != 'smoother':
+            return 0
+        return max(1, int(round(self.params.smoother_lag_s * self.fs_hz)))
 
     def _set_model(self, model: FilterModel) -> None:
         self.model = model
@@ -312,10 +349,54 @@ class RoughnessEstimator:
     def _filter_chunk(self, t_s: np.ndarray, accel: np.ndarray) -> None:
         y = self.bias.apply(accel)
         r, unknown, self._drift_zi = self._run_filter(self.filter, y, self._drift_zi)
+        flight = self._flight(self.filter)
         index = self._index + np.arange(len(y))
         self._index += len(y)
         if self._switch is not None:
             r, unknown = self._blend(t_s, y, r, unknown, index)
+        if self._lag_n:
+            # The smoother's rows are the samples lag_n earlier: their stamps wait in a
+            # queue (NaN: the start's padding, no sample behind it).
+            stamps = np.concatenate([self._lag_t, t_s])
+            self._lag_t, t_s = stamps[len(t_s):], stamps[:len(t_s)]
+            real = np.isfinite(t_s)
+            t_s, r, unknown, index = t_s[real], r[real], unknown[real], index[real] - self._lag_n
+            flight = None if flight is None else flight[real]
+        self._emit(t_s, r, unknown, flight, index)
+        if self._switch is not None and self._index > max(self._switch.record.fade_end - 1,
+                                                          _middle(self._switch.record)):
+            self._adopt()
+
+    def _flush_smoother(self) -> None:
+        """Emit the smoother's last ``lag`` rows (each with the data that followed it)."""
+        if not self._lag_n or not isinstance(self.filter, FixedLagSmoother):
+            return
+        raw = self.filter.flush(blank=False)
+        stamps, self._lag_t = self._lag_t, np.full(self._lag_n, np.nan)
+        t_s = stamps[len(stamps) - len(raw):]
+        real = np.isfinite(t_s)
+        if not real.any():
+            return
+        r, self._drift_zi = sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0),
+                                    self._drift_zi)
+        flight = self._flight(self.filter)
+        index = self._index - len(raw) + np.arange(len(raw))
+        self._emit(t_s[real], r[real], self.filter.last_unknown[real],
+                   None if flight is None else flight[real], index[real])
+
+    def _emit(self, t_s, r, unknown, flight, index) -> None:
+        """Queue filtered instants for binning: the leak equalised, gaps blanked, flags set."""
+        if self._equalizer is not None:
+            t_s, r, unknown, flight, index = self._equalizer.run(t_s, r, unknown, flight, index)
+        self._queue(t_s, r, unknown, flight, index)
+
+    def _flush_equalizer(self) -> None:
+        """Queue the equalizer's last rows (at a gap or the end of the data)."""
+        if self._equalizer is not None:
+            self._queue(*self._equalizer.flush())
+
+    def _queue(self, t_s, r, unknown, flight, index) -> None:
+        """Queue instants for binning: a gap's wheels blanked, flags set (see quality.py)."""
         if unknown.any():
             # The gap also disturbs the other wheel of the same wheelset (they share its
             # bounce and roll): leave both out meanwhile.
@@ -324,15 +405,39 @@ class RoughnessEstimator:
                 if partner is not None:
                     unknown[:, partner] |= unknown[:, i]
         r[unknown] = np.nan
+        flags = self._flags(index, unknown, flight)
         self._pending_t = np.concatenate([self._pending_t, t_s - self.params.sensor_delay_s])
         self._pending_r = np.vstack([self._pending_r, r])
-        if self._switch is not None and self._index > max(self._switch.record.fade_end - 1,
-                                                          _middle(self._switch.record)):
-            self._adopt()
+        self._pending_flags = np.vstack([self._pending_flags, flags])
+
+    def _flight(self, dkf) -> Optional[np.ndarray]:
+        """Where the model's contact force fell near zero in the last run (module quality).
+
+        The deflection goes through the roughness's drift high-pass first: the filter's
+        random-walk drift (and its restart transient) moves it by tens of um for seconds
+        after a restart, and below 1 Hz the contact force of the lower part has nothing real.
+        """
+        deflection = getattr(dkf, 'last_readout', None)
+        if deflection is None or self.model.flight_deflection_m is None:
+            return None
+        dynamic, self._flight_zi = sosfilt(self._drift_sos, deflection, self._flight_zi)
+        return dynamic < self.model.flight_deflection_m[None, :]
+
+    def _flags(self, index: np.ndarray, unknown: np.ndarray,
+               flight: Optional[np.ndarray]) -> np.ndarray:
+        """Each sample's quality flags per wheel (:mod:`.quality`) for the samples ``index``."""
+        since = self._since_start + np.arange(len(index))
+        self._since_start += len(index)
+        settling = since < self._startup_n
+        flags = np.where(unknown, quality.BLANKED, 0).astype(np.uint8)
+        flags[settling] |= quality.STARTUP
+        if flight is not None:
+            flags[flight] |= quality.WHEEL_FLIGHT
+        return flags
 
     def _run_filter(self, dkf, y: np.ndarray, drift_zi: np.ndarray):
         """One filter and its drift high-pass on ``y``: roughness, unknown mask, new state."""
-        if isinstance(dkf, SteadyStateDKF):
+        if isinstance(dkf, (SteadyStateDKF, FixedLagSmoother)):
             # Keep the drift high-pass fed with the filter's values through a gap (a switch
             # to zeros and back would leave a step); blank the result instead.
             raw = dkf.run(y, blank=False)
@@ -359,12 +464,16 @@ class RoughnessEstimator:
     def _reset(self) -> Dict[str, Bins]:
         """Restart the filter after a gap; returns the bins that what came before finished."""
         self.counters.resets += 1
+        self._flush_smoother()
+        self._flush_equalizer()
         out = self._map_and_bin()
         if self._switch is not None:      # the restart ends the fade: the new model now
             self._switch.record.abrupt = True
             self._adopt()
         self.filter = self._new_filter()
         self._drift_zi[:] = 0.0
+        self._flight_zi[:] = 0.0
+        self._since_start = 0
         self.binner.break_gap()
         self.scale.break_gap()
         if self.history is not None:
@@ -380,6 +489,7 @@ class RoughnessEstimator:
         count = int(stale.sum())
         if count:
             self._pending_t, self._pending_r = self._pending_t[~stale], self._pending_r[~stale]
+            self._pending_flags = self._pending_flags[~stale]
             self.counters.dropped_no_odometry += count
         return count
 
@@ -395,10 +505,11 @@ class RoughnessEstimator:
         n = int(ready.sum())
         if not n:
             return {}
-        t, r = self._pending_t[:n], self._pending_r[:n]
+        t, r, flags = self._pending_t[:n], self._pending_r[:n], self._pending_flags[:n]
         self._pending_t, self._pending_r = self._pending_t[n:], self._pending_r[n:]
+        self._pending_flags = self._pending_flags[n:]
         if self.history is not None:
-            self.history.add_samples(t, r)
+            self.history.add_samples(t, r, flags)
         d, v = self.odometry.at(t)
         for record in self.switches:
             if record.chainage_m is None and record.t_s is not None and \
@@ -414,7 +525,8 @@ class RoughnessEstimator:
             stop = n if cross is None else start + cross + 1
             part = slice(start, stop)
             if self.stream_output:
-                self.binner.add(self._chainage(d[part], self.scale_error), r[part], moving[part])
+                self.binner.add(self._chainage(d[part], self.scale_error), r[part], moving[part],
+                                flags[part] | self._calibration_flag())
             if self.calibrating:
                 self._calibration(x_raw[part], r[part], moving[part], cross is not None)
             start = stop
@@ -422,6 +534,11 @@ class RoughnessEstimator:
         if not self.stream_output:
             return {}
         return self.binner.advance(float(self._chainage(d[-1:], self.scale_error)[0]))
+
+    def _calibration_flag(self) -> int:
+        """Live, before the odometry scale (or the model) is calibrated: flagged bins."""
+        pending = (self.calibrating and not self.scale_history) or self.calibration_pending
+        return quality.CALIBRATION if pending else 0
 
     def _calibration(self, x_raw_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray,
                      window_done: bool) -> None:
@@ -449,6 +566,8 @@ class RoughnessEstimator:
     # ------------------------------------------------------------------ outputs
     def finish(self) -> Dict[str, Bins]:
         """Flush: everything received is final now (end of a bag)."""
+        self._flush_smoother()
+        self._flush_equalizer()
         out = self._map_and_bin(flush=True)
         if self._calibration_worker is not None:
             for job in self._calibration_jobs:
@@ -489,12 +608,12 @@ class RoughnessEstimator:
             self.params.bin_m, self.params.longest_wavelength_m, shortest_m)
         binner = self._new_binner(taps)
         odometry = self.history.odometry()
-        for t, r, restart in self.history.blocks():
+        for t, r, flags, restart in self.history.blocks():
             if restart:
                 binner.break_gap()
             d = np.interp(t, odometry[:, 0], odometry[:, 1])
             moving = np.interp(t, odometry[:, 0], odometry[:, 2]) >= self.params.min_speed_mps
             x = self._chainage(d, self.scale_error)
-            binner.add(x, r, moving)
+            binner.add(x, r, moving, flags)
             yield binner.advance(float(x[-1]))
         yield binner.flush()

@@ -9,7 +9,7 @@ that memory stays bounded whatever the run's length (an hour at 1 kHz with 8 whe
 for the refinement.
 """
 from pathlib import Path
-from typing import Iterator, List, Tuple
+from typing import Iterator, List, Optional, Tuple
 
 import numpy as np
 
@@ -23,17 +23,26 @@ class History:
         folder.mkdir(parents=True, exist_ok=True)
         self.n_wheels = n_wheels
         self._samples_path = folder / 'samples.f64'
+        self._flags_path = folder / 'flags.u8'
         self._odometry_path = folder / 'odometry.f64'
         self._samples = open(self._samples_path, 'wb')
+        self._flags = open(self._flags_path, 'wb')
         self._odometry = open(self._odometry_path, 'wb')
         self.rows = 0
         self.restarts: List[int] = []          # row index where the filter restarted
 
-    def add_samples(self, t_s: np.ndarray, r_m: np.ndarray) -> None:
-        """Append instants: times (n,) in s and per-wheel roughness (n, wheels) in m."""
+    def add_samples(self, t_s: np.ndarray, r_m: np.ndarray,
+                    flags: Optional[np.ndarray] = None) -> None:
+        """Append instants: times (n,) in s, per-wheel roughness (n, wheels) in m, and flags.
+
+        ``flags`` (n, wheels) uint8, the quality flags (:mod:`.quality`); None: all 0.
+        """
         if len(t_s):
             block = np.column_stack([t_s, r_m]).astype(np.float64)
             self._samples.write(block.tobytes())
+            if flags is None:
+                flags = np.zeros((len(t_s), self.n_wheels), np.uint8)
+            self._flags.write(np.ascontiguousarray(flags, dtype=np.uint8).tobytes())
             self.rows += len(t_s)
 
     def add_odometry(self, t_s: np.ndarray, distance_m: np.ndarray,
@@ -51,25 +60,31 @@ class History:
         self._odometry.flush()
         return np.fromfile(self._odometry_path, dtype=np.float64).reshape(-1, 3)
 
-    def blocks(self) -> Iterator[Tuple[np.ndarray, np.ndarray, bool]]:
-        """Yield ``(t_s, r_m, restart_before)`` blocks in order; a block never spans a restart."""
+    def blocks(self) -> Iterator[Tuple[np.ndarray, np.ndarray, np.ndarray, bool]]:
+        """Yield ``(t_s, r_m, flags, restart_before)`` blocks in order, never across a restart."""
         self._samples.flush()
+        self._flags.flush()
         if not self.rows:
             return
         width = 1 + self.n_wheels
         edges = sorted(set([0, self.rows] + [r for r in self.restarts if 0 < r < self.rows]))
         # Plain reads, not a memory map: the pages of a map stay resident once touched, and
         # an hour's history would then count in full in the process's memory.
-        with open(self._samples_path, 'rb') as stream:
+        with open(self._samples_path, 'rb') as stream, open(self._flags_path, 'rb') as marks:
             for a, b in zip(edges[:-1], edges[1:]):
                 for start in range(a, b, BLOCK_ROWS):
                     stop = min(start + BLOCK_ROWS, b)
                     stream.seek(start * width * 8)
                     block = np.fromfile(stream, dtype=np.float64,
                                         count=(stop - start) * width).reshape(-1, width)
-                    yield block[:, 0], block[:, 1:], start == a and a in self.restarts
+                    marks.seek(start * self.n_wheels)
+                    flags = np.fromfile(marks, dtype=np.uint8,
+                                        count=(stop - start) * self.n_wheels)
+                    yield (block[:, 0], block[:, 1:], flags.reshape(-1, self.n_wheels),
+                           start == a and a in self.restarts)
 
     def close(self) -> None:
         """Close the files (they are deleted with the scratch folder)."""
         self._samples.close()
+        self._flags.close()
         self._odometry.close()

@@ -11,7 +11,7 @@ from ..errors import UserError
 from ..model.track_file import load_track
 from ..io.yamlio import load_yaml
 
-FILTERS = ('steady_state', 'time_varying')
+FILTERS = ('steady_state', 'time_varying', 'smoother')
 MODELS = ('reduced', 'full')
 CHAINAGE_SOURCES = ('distance', 'speed')
 MIN_SECTION_WAVELENGTHS = 4    # a section's spectrum needs its longest band a few times over
@@ -24,7 +24,9 @@ class EstimatorParams:
 
     model: str = 'reduced'                 # reduced (wheelsets + axle boxes) or full
     track: str = 'rigid'                   # rigid, or a track file's name or path (ballasted)
-    filter: str = 'steady_state'           # steady_state (constant gains) or time_varying
+    filter: str = 'steady_state'           # steady_state, time_varying, or smoother
+    smoother_lag_s: float = 0.4            # filter: smoother's fixed lag (its extra delay)
+    other_rail_equalizer: bool = True      # one side instrumented: equalise the other rail's leak
     discretization: str = 'tustin_prewarped'
     q_p_m2: float = 1e-11                  # input random-walk variance per sample (m^2)
     q_x: float = 1e-18                     # state process noise per sample (state units^2)

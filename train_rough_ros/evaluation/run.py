@@ -4,7 +4,8 @@ Apart from the product path (``process`` estimates and writes; this reads what i
 ``roughness.csv``, ``defects.csv`` and ``summary.json`` (band, sampling rate, top speed) of
 ``OUT_DIR`` and ``truth/contact_roughness.csv`` and ``truth/defects.csv`` of the bag. It adds
 ``accuracy`` and ``defect_accuracy`` (and, with a ``truth/track.csv``, ``support_accuracy``:
-:mod:`.support_accuracy`) to ``summary.json`` and, if asked, draws
+:mod:`.support_accuracy`; with ``quality.csv`` and ``truth/contact_loss.csv``,
+``quality_accuracy``: :mod:`.quality_accuracy`) to ``summary.json`` and, if asked, draws
 ``roughness.png`` again with the truth beside the estimate. ``process`` runs it when the bag
 has a ``truth/``; ``train-rough evaluate OUT_DIR BAG_DIR`` runs it on its own.
 """
@@ -19,10 +20,11 @@ from ..analysis.defects import defect_zones, read_defects_csv
 from ..analysis.overview import overview_of
 from ..errors import UserError
 from ..estimation.binning import bandpass_taps
-from ..io.csvio import RAILS
+from ..io.csvio import RAILS, read_quality_csv
 from .accuracy import band_limited_truth, compare, load_profile_csv, weld_separability
 from .defect_accuracy import (defect_scores, format_void_scores, read_truth_defects,
                               read_truth_voids)
+from .quality_accuracy import quality_accuracy, std_coverage
 from .support_accuracy import format_support_accuracy, support_accuracy
 
 TRUTH_FILES = ('contact_roughness.csv', 'defects.csv')
@@ -89,6 +91,7 @@ def evaluate_outputs(out_dir, truth_dir, figure: bool = False) -> Dict:
     support = support_accuracy(out_dir, truth_dir, summary, (float(x[0]), float(x[-1])))
     if support is not None:
         result['support_accuracy'] = support
+    result.update(_honesty(out_dir, truth_dir, summary, grid, truth, known))
     zones = summary.get('track_changes')
     if zones:
         # Where the track differs from the calibrated model (flagged): judged without it too.
@@ -104,6 +107,30 @@ def evaluate_outputs(out_dir, truth_dir, figure: bool = False) -> Dict:
     return result
 
 
+def _honesty(out_dir: Path, truth_dir: Path, summary: Dict, grid, truth, known) -> Dict:
+    """Judge the validity and the std against the truth: flights, coverage, accuracy there."""
+    x = grid['chainage_m']
+    shortest, longest = summary['identifiable_band_m']
+    rails = [r for r in summary.get('rails', RAILS) if f'{r}_m' in grid]
+    out = {}
+    flights = quality_accuracy(out_dir, truth_dir, (float(x[0]), float(x[-1])), rails)
+    if flights is not None:
+        out['quality_accuracy'] = flights
+    invalid = np.zeros(len(x), dtype=bool)
+    for rail in rails:
+        if f'{rail}_valid' in grid:
+            invalid |= grid[f'{rail}_valid'] == 0
+    if invalid.any():
+        # Judged where the output says it holds: its invalid stretches bridged as defects are.
+        out['accuracy_valid'] = compare(grid, truth, shortest, longest, exclude=known | invalid)
+    taps = bandpass_taps(float(x[1] - x[0]), longest, shortest)
+    coverage = std_coverage(grid, {r: band_limited_truth(truth, x, r, taps) for r in rails},
+                            known)
+    if coverage is not None:
+        out['uncertainty_coverage'] = coverage
+    return out
+
+
 def _draw(out_dir: Path, summary: Dict, grid, truth, detections, true_defects) -> None:
     """``roughness.png`` with the band-limited truth beside the estimate."""
     from ..app.figures import roughness_figure, TruthOverlay
@@ -115,8 +142,12 @@ def _draw(out_dir: Path, summary: Dict, grid, truth, detections, true_defects) -
     estimate = overview_of(x, {r: grid[f'{r}_m'] for r in rails}, detections, bin_m)
     reference = overview_of(x, {r: band_limited_truth(truth, x, r, taps) for r in rails},
                             detections, bin_m)
+    stds = {r: grid[f'{r}_std_m'] for r in rails if f'{r}_std_m' in grid}
+    quality = out_dir / 'quality.csv'
     roughness_figure(estimate, detections, summary, out_dir / 'roughness.png',
-                     truth=TruthOverlay(reference, true_defects))
+                     truth=TruthOverlay(reference, true_defects),
+                     stretches=read_quality_csv(quality) if quality.is_file() else (),
+                     std=overview_of(x, stds, [], bin_m) if stds else None)
 
 
 def format_evaluation(result: Dict) -> List[str]:
@@ -127,6 +158,13 @@ def format_evaluation(result: Dict) -> List[str]:
                      f"({acc['correlation_outside_defects']:.3f} outside defects), "
                      f"1/3-octave levels within {acc['max_abs_level_error_db']:.1f} dB "
                      f"({len(acc['bands_m'])} bands)")
+    for rail, acc in result.get('accuracy_valid', {}).items():
+        lines.append(f"{rail} rail vs truth where valid: correlation "
+                     f"{acc['correlation_outside_defects']:.3f}, 1/3-octave levels within "
+                     f"{acc['max_abs_level_error_db']:.1f} dB")
+    for rail, c in (result.get('uncertainty_coverage') or {}).items():
+        lines.append(f"{rail} rail std: {100 * c['within_1_std']:.0f} % of valid bins within 1 "
+                     f"std, {100 * c['within_1.96_std']:.0f} % within 1.96 (calibrated: 68, 95)")
     lines += format_support_accuracy(result.get('support_accuracy'))
     d = result.get('defect_accuracy')
     if d is None:

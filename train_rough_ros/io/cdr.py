@@ -125,8 +125,8 @@ def encode_odometry(stamp_ns: np.ndarray, distance_m: np.ndarray, speed_mps: np.
 
 
 def encode_point_stamped(stamp_ns: int, x: np.ndarray, z: np.ndarray,
-                         frame_id: str) -> np.ndarray:
-    """Encode PointStamped messages sharing one stamp; (n, itemsize) uint8, ``point.y = 0``.
+                         frame_id: str, y: Optional[np.ndarray] = None) -> np.ndarray:
+    """Encode PointStamped messages sharing one stamp; (n, itemsize) uint8, ``point.y = y`` (0).
 
     The node's output bins go out this way: thousands per second, each ~1 us here and through
     ``Publisher.publish(bytes)`` against ~15 us for building and serialising a message object.
@@ -134,6 +134,8 @@ def encode_point_stamped(stamp_ns: int, x: np.ndarray, z: np.ndarray,
     records = _records(point_stamped_dtype(frame_id), np.full(len(x), stamp_ns), frame_id)
     records['point'][:, 0] = x
     records['point'][:, 2] = z
+    if y is not None:
+        records['point'][:, 1] = y
     return _serialised(records)
 
 

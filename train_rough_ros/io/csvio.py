@@ -26,6 +26,39 @@ _FLOAT_FORMAT = re.compile(r'^%\.(\d)([ef])$')       # what format_rows vectoris
 _TIE = 1e-6              # a scaled value this close to a rounding tie: Python formats it
 
 
+QUALITY_HEADER = ('from_m', 'to_m', 'rail', 'reason')
+
+
+def write_quality_csv(path, stretches) -> None:
+    """``quality.csv``: one row per stretch where a rail's estimate does not hold.
+
+    ``stretches``: ``(from_m, to_m, rail, reason)``; the reasons are those of
+    :mod:`~train_rough_ros.estimation.quality` (a bin may be in stretches of several).
+    """
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write(','.join(QUALITY_HEADER) + '\n')
+        for lo, hi, rail, reason in stretches:
+            stream.write(f'{lo:.3f},{hi:.3f},{rail},{reason}\n')
+
+
+def read_quality_csv(path) -> List[Tuple[float, float, str, str]]:
+    """Read ``quality.csv`` back: ``(from_m, to_m, rail, reason)`` rows."""
+    path = Path(path)
+    rows = []
+    with open(path, encoding='utf-8') as stream:
+        header = stream.readline().strip().split(',')
+        if tuple(header) != QUALITY_HEADER:
+            raise UserError(f'{path}: line 1: expected the header {",".join(QUALITY_HEADER)}')
+        for number, line in enumerate(stream, start=2):
+            cells = line.strip().split(',')
+            try:
+                rows.append((float(cells[0]), float(cells[1]), cells[2], cells[3]))
+            except (ValueError, IndexError):
+                raise UserError(f'{path}: line {number}: expected from_m,to_m,rail,reason') \
+                    from None
+    return rows
+
+
 class _RailQueue:
     """Bins of one rail pushed but not yet written: (first row index, {field: values})."""
 
@@ -136,6 +169,9 @@ class RoughnessCsvWriter:
         table[:, 0] = self._origin_m + self.bin_m * np.arange(start, end)
         for rail, queue in self._queues.items():
             column = RAILS.index(rail)
+            if 'valid' in self.names:
+                # A row this rail has no bin for (a gap): not valid, rather than unknown.
+                table[:, 1 + self.names.index('valid') * n_rails + column] = 0.0
             kept = []
             for index, values in queue.pieces:
                 inside = index < end

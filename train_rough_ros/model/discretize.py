@@ -244,3 +244,62 @@ def _check_continuous(ss: StateSpace, fs_hz: float) -> None:
         raise ValueError('the state space is already discrete')
     if not np.isfinite(fs_hz) or fs_hz <= 0:
         raise ValueError(f'sampling rate must be > 0 Hz, got {fs_hz!r}')
+
+
+# ------------------------------------------------------------------ the uninstrumented rail
+# The leak equaliser's length: its resolution, fs / taps (~2 Hz at 1 kHz), must resolve the
+# leak's peak between the wheelset's roll and bounce modes (|M|^2 > 0.3 over ~15 Hz for the
+# default coach); its delay, (taps - 1) / 2 samples (0.256 s at 1 kHz), is compensated in the
+# chainage like the sensor's own.
+LEAK_EQUALIZER_TAPS = 513
+
+
+def uninstrumented_leak(model: SecondOrderModel, inputs: Sequence[int],
+                        f_hz) -> np.ndarray:
+    """Return the leak ``sum_k |M_ik(f)|^2`` (n_f, n_inputs) of the wheels left out.
+
+    ``M = H_s^+ H_u`` (continuous ``model``): ``H_s`` is the sensors' response to the estimated
+    ``inputs``, ``H_u`` to the wheels left out. An estimator that inverts ``H_s`` (inputs
+    restricted to the instrumented side, the other rail an unknown disturbance) returns
+    ``r_s + M r_u``: with both rails alike in spectrum, the estimate's power is
+    ``(1 + leak)`` times the true one. Zero where every wheel is an input. For the seed
+    study's layout on the Manchester coach the leak peaks at ~3 near 161 Hz, where a
+    one-sided sensor's responses to the wheelset's roll (~158 Hz) and bounce (~166 Hz) cancel:
+    +2.6 dB in the 1/3 octave around it (12.5 cm at 20 m/s, 16 cm at 27.5 m/s;
+    docs/layout_results.md), as measured against a simulation with the other rail smooth.
+    """
+    f_hz = np.atleast_1d(np.asarray(f_hz, dtype=float))
+    inputs = list(inputs)
+    others = [i for i in range(len(model.wheel_names)) if i not in inputs]
+    if not others:
+        return np.zeros((len(f_hz), len(inputs)))
+    response = frequency_response(state_space(model), f_hz)          # (n_f, n_out, 8)
+    leak = np.empty((len(f_hz), len(inputs)))
+    for k, H in enumerate(response):
+        M = np.linalg.lstsq(H[:, inputs], H[:, others], rcond=None)[0]
+        leak[k] = np.sum(np.abs(M) ** 2, axis=1)
+    return leak
+
+
+def leak_equalizer_taps(model: SecondOrderModel, inputs: Sequence[int], fs_hz: float,
+                        taps: int = LEAK_EQUALIZER_TAPS) -> Optional[np.ndarray]:
+    """Return linear-phase FIR filters (n_inputs, taps) of gain ``(1 + leak(f))^-1/2``.
+
+    Applied to each wheel's roughness in time (the leak is a function of frequency in Hz,
+    whatever the speed), they take out the power the other rail adds on average
+    (:func:`uninstrumented_leak`), assuming both rails alike in spectrum: a level correction,
+    not a separation (a smooth other rail comes out up to 2.6 dB low in that one band).
+    Frequency sampling on ``taps`` (odd) points, Hann window; delay ``(taps - 1) / 2``
+    samples. None where no wheel is left out (nothing to equalise).
+    """
+    if taps < 3 or taps % 2 == 0:
+        raise ValueError(f'taps must be odd and >= 3, got {taps}')
+    if len(list(inputs)) == len(model.wheel_names):
+        return None
+    f_hz = np.arange(taps // 2 + 1) * fs_hz / taps
+    f_hz[0] = 1e-3 * fs_hz / taps                   # the model is singular at 0 Hz
+    gain = 1.0 / np.sqrt(1.0 + uninstrumented_leak(model, inputs, f_hz))     # (n_f, n_in)
+    # The zero-phase impulse response (real, even), centred and windowed; the DC gain kept.
+    h = np.roll(np.fft.irfft(gain.T, n=taps, axis=1), taps // 2, axis=1)
+    h *= np.hanning(taps + 2)[1:-1]
+    return h * (gain[0] / h.sum(axis=1))[:, None]

@@ -16,6 +16,7 @@ from ..analysis.plausibility import LevelMonitor
 from ..analysis.sections import Section, SectionLevels
 from ..analysis.spectra import section_bands_m
 from ..estimation.binning import Bins
+from ..estimation.quality import DETECTION_BLOCKING, StretchRecorder
 
 
 class BinConsumers:
@@ -35,6 +36,8 @@ class BinConsumers:
                                              keep=keep_sections)
                          for rail in rails}
         self.levels = {rail: LevelMonitor(self.bands) for rail in rails}
+        # Where the estimate does not hold, as stretches per reason (quality.csv, ~/quality).
+        self.quality = {rail: StretchRecorder(bin_m) for rail in rails}
 
     def push(self, bins: Dict[str, Bins]) -> Tuple[List[Defect], List[Section]]:
         """Feed finished bins; returns the defects found and the sections completed."""
@@ -44,10 +47,16 @@ class BinConsumers:
 
     def push_rail(self, rail: str, bins: Bins) -> Tuple[List[Defect], List[Section]]:
         """Feed one rail's finished bins (callable from a thread: each rail is its own)."""
-        found = self.detectors[rail].push(bins.chainage_m, bins.roughness_m)
+        valid = bins.valid
+        if bins.flags is not None:
+            self.quality[rail].push(bins.chainage_m, bins.flags, valid)
+        # The detector waits where the estimate is not there yet (quality.DETECTION_BLOCKING).
+        usable = None if bins.flags is None else \
+            ((bins.flags & DETECTION_BLOCKING) == 0) & np.isfinite(bins.roughness_m)
+        found = self.detectors[rail].push(bins.chainage_m, bins.roughness_m, usable)
         accumulator = self.sections[rail]
         accumulator.push_defects(found)
-        done = accumulator.push_bins(bins.chainage_m, bins.roughness_m)
+        done = accumulator.push_bins(bins.chainage_m, bins.roughness_m, valid)
         done += accumulator.advance(self.detectors[rail].final_m)
         self.levels[rail].push(done)
         return found, done
@@ -63,6 +72,21 @@ class BinConsumers:
             defects += found
             sections += done
         return defects, sections
+
+    def take_stretches(self, final: bool = False) -> List[Tuple[float, float, str, str]]:
+        """Return the stretches where the estimate does not hold, completed since last asked.
+
+        ``(from_m, to_m, rail, reason)`` by chainage; ``final`` (end of the run) closes all.
+        """
+        out = []
+        for rail, recorder in self.quality.items():
+            done = recorder.finish() if final else recorder.closed()
+            out += [(lo, hi, rail, why) for lo, hi, why in done]
+        return sorted(out)
+
+    def valid_fractions(self) -> Dict[str, float]:
+        """Per rail, the share of the bins so far where the estimate holds (NaN: none)."""
+        return {rail: recorder.valid_fraction for rail, recorder in self.quality.items()}
 
     def implausible_rails(self) -> List[str]:
         """Rails whose recent sections lie implausibly far above ISO 3095."""

@@ -35,8 +35,11 @@ from .consumers import BinConsumers
 from .live_calibration import AutoCalibration, AutoSettings, calibration_file_model
 from .support import SupportStage
 from .track_watch import TrackWatch
+from .uncertainty_stage import UncertaintyStage
 
 LATENCY_WINDOW = 1000          # latencies kept for the percentiles in /diagnostics
+
+SPEED_TRACK_M = 500.0     # the odometry speed by chainage kept for the bins' std
 
 
 @dataclass
@@ -111,6 +114,9 @@ class LiveEstimator:
                                       self.estimator.taps, self.estimator.shortest_m,
                                       self.detector_params, section_m=self.params.section_m,
                                       keep_sections=False)
+        # Each bin's std, after the sleeper line is out (as offline), at the latest speed.
+        self.uncertainty = UncertaintyStage(self.estimator, self._speed_at)
+        self._speed_track = (np.zeros(0), np.zeros(0))     # chainage (m), speed (m/s)
         # Sleeper passing out of the bins before the detectors and the topics (as offline).
         self.support = SupportStage.for_model(
             sorted(self.estimator.rails), self.params.bin_m, self.estimator.shortest_m,
@@ -151,8 +157,12 @@ class LiveEstimator:
 
     # ------------------------------------------------------------- the timer
     def process(self, flush: bool = False) -> Dict:
-        """Work through what arrived; returns ``{'bins': {rail: Bins}, 'defects', 'sections'}``."""
-        out = {'bins': {}, 'defects': [], 'sections': []}
+        """Work through what arrived: ``{'bins': {rail: Bins}, 'defects', 'sections', 'quality'}``.
+
+        ``quality``: the stretches ``(from_m, to_m, rail, reason)`` where the estimate does
+        not hold, completed by these bins (:mod:`~train_rough_ros.estimation.quality`).
+        """
+        out = {'bins': {}, 'defects': [], 'sections': [], 'quality': []}
         taken = self.front.take(flush)
         if taken.time_jump:
             self._start()
@@ -170,10 +180,13 @@ class LiveEstimator:
         if len(taken.t_s):
             self._first_instants()
             self.health.last_sample_s = float(taken.t_s[-1])
+            # Bins filtered before the model's first calibration are flagged (quality.py).
+            self.estimator.calibration_pending = self.auto is not None and \
+                self.auto.fits == 0
             bins = self._filter(taken.t_s, taken.accel_mps2)
         if flush:
             bins = merge_bins(bins, self.estimator.finish())
-        bins = self.support.push_all(bins, flush)
+        bins = self.uncertainty.push_all(self.support.push_all(bins, flush), flush)
         self.health.dropped_no_odometry += self.estimator.drop_waiting(self.odom_timeout_s)
         out['bins'] = bins
         self.health.bins_published += sum(len(b.chainage_m) for b in bins.values())
@@ -183,6 +196,7 @@ class LiveEstimator:
             out['defects'] += defects
             out['sections'] += sections
         out['defects'] = self.support.screen(out['defects'])    # + voids, - welds within them
+        out['quality'] = self.consumers.take_stretches(final=flush)
         self.health.defects += len(out['defects'])
         if any(len(b.chainage_m) for b in bins.values()) and len(taken.t_s):
             # The last instant processed completed the newest bins; it was complete when
@@ -192,6 +206,13 @@ class LiveEstimator:
                 self.health.latencies_s.append(self.clock() - np.nanmax(arrived))
                 del self.health.latencies_s[:-LATENCY_WINDOW]
         return out
+
+    def _speed_at(self, chainage_m: np.ndarray) -> np.ndarray:
+        """Return the odometry's speed at the bins' chainage (the last ``SPEED_TRACK_M``)."""
+        x, v = self._speed_track
+        if not len(x):
+            return np.full(len(chainage_m), self.max_speed_mps)
+        return np.interp(chainage_m, x, v)
 
     def _filter(self, t_s: np.ndarray, accel_mps2: np.ndarray) -> Dict[str, Bins]:
         """Push the instants to the estimator; switch model where a fit is due (module doc)."""
@@ -236,6 +257,13 @@ class LiveEstimator:
         before = self.estimator.counters.late_odometry
         self.estimator.push_odometry(odom[:, 0], odom[:, 1], odom[:, 2])
         self.health.odometry_late += self.estimator.counters.late_odometry - before
+        x, v = self._speed_track
+        new_x = self.params.start_chainage_m + odom[:, 1]
+        forward = new_x > (x[-1] if len(x) else -np.inf)
+        forward &= np.concatenate([[True], np.diff(new_x) > 0])
+        x, v = np.concatenate([x, new_x[forward]]), np.concatenate([v, odom[forward, 2]])
+        keep = x >= x[-1] - SPEED_TRACK_M if len(x) else slice(None)
+        self._speed_track = (x[keep], v[keep])
         self.health.last_odometry_s = float(odom[-1, 0])
         self._distance_m = float(odom[-1, 1])
 

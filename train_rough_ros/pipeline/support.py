@@ -29,7 +29,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from ..analysis.defects import Defect
-from ..estimation.binning import Bins, merge_bins
+from ..estimation.binning import BinCarrier, Bins, merge_bins
 from ..estimation.sleepers import (DEFAULT_WINDOW_M, relative_stiffness_variation,
                                    SleeperLine, SPACING_RANGE_M, static_deflection_m,
                                    SupportSection)
@@ -70,6 +70,8 @@ class SupportStage:
         self.lines = {rail: SleeperLine(bin_m, shortest_m, window_m=window_m,
                                         section_m=section_m, hold=hold) for rail in rails}
         self.voids = {rail: VoidDetector(bin_m, void_params) for rail in rails}
+        # The bins' flags and std wait beside the line's own buffer (it keeps the values).
+        self.carried = {rail: BinCarrier(bin_m) for rail in rails}
         self.deflection_m, self.keep = deflection_m, keep
         self.rows: List[SupportRow] = []
         self.latest: Dict[str, SupportRow] = {}     # each rail's last completed section
@@ -97,10 +99,11 @@ class SupportStage:
         out = {}
         for rail, b in bins.items():
             if rail in self.lines and len(b.chainage_m):
+                self.carried[rail].put(b)
                 line = self.lines[rail].push(b)
                 self._found_voids(rail, self.voids[rail].push(
                     line.chainage_m, line.roughness_m, line.spacing_m))
-                out[rail] = line.bins()
+                out[rail] = self.carried[rail].attach(line.bins())
         self._sections()
         return {rail: b for rail, b in out.items() if len(b.chainage_m)}
 
@@ -112,7 +115,7 @@ class SupportStage:
             detector = self.voids[rail]
             self._found_voids(rail, detector.push(last.chainage_m, last.roughness_m,
                                                   last.spacing_m) + detector.flush())
-            out[rail] = last.bins()
+            out[rail] = self.carried[rail].attach(last.bins())
         self._sections()
         return {rail: b for rail, b in out.items() if len(b.chainage_m)}
 

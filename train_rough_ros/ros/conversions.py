@@ -75,6 +75,19 @@ def _text(value) -> str:
     return str(value)
 
 
+def quality_array(stamp, stretches, level: int) -> DiagnosticArray:
+    """Stretches ``(from_m, to_m, rail, reason)`` where the estimate does not hold.
+
+    One status each (``quality/<rail>``), as ``quality.csv`` lists them.
+    """
+    array = DiagnosticArray()
+    array.header.stamp = stamp
+    array.status = [status(f'quality/{rail}', level, f'{reason} from {lo:.2f} to {hi:.2f} m',
+                           {'from_m': lo, 'to_m': hi, 'rail': rail, 'reason': reason})
+                    for lo, hi, rail, reason in stretches]
+    return array
+
+
 def defect_array(stamp, defect, level: int) -> DiagnosticArray:
     """One detected defect as a DiagnosticArray with one status (``defect/<rail>``)."""
     array = DiagnosticArray()

@@ -6,9 +6,13 @@ them to the shared streaming estimator (:class:`train_rough_ros.pipeline.live.Li
 publishes
 
 * ``~/roughness/left``, ``~/roughness/right`` (``geometry_msgs/PointStamped``, reliable): one
-  message per finished chainage bin, ``point.x`` chainage (m), ``point.z`` roughness (m);
+  message per finished chainage bin, ``point.x`` chainage (m), ``point.z`` roughness (m),
+  ``point.y`` its standard deviation (m; NaN: not known);
 * ``~/defects`` (``diagnostic_msgs/DiagnosticArray``, reliable, transient local): one status
   per detected defect;
+* ``~/quality`` (``diagnostic_msgs/DiagnosticArray``, reliable): one status per completed
+  stretch where a rail's estimate does not hold (``quality/<rail>``, message the reason,
+  values ``from_m``, ``to_m``, ``rail``, ``reason``: the rows of ``quality.csv``);
 * ``/diagnostics`` at 1 Hz: input rates, drops, latency, filter state, model calibration.
 
 Parameters are declared with descriptors (``config/node.yaml`` documents each); a wrong one
@@ -287,13 +291,14 @@ class RoughnessNode:
                                                           reliable)
                          for rail in ('left', 'right')}
         self.pub_defects = self.node.create_publisher(DiagnosticArray, '~/defects', latched)
+        self.pub_quality = self.node.create_publisher(DiagnosticArray, '~/quality', reliable)
         self.pub_diag = self.node.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
     # ------------------------------------------------------------- timers
     def _process(self) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
         from ..io.cdr import encode_point_stamped
-        from .conversions import defect_array
+        from .conversions import defect_array, quality_array
         self._take_imu()
         out = self.live.process()
         now = self.node.get_clock().now()
@@ -302,10 +307,14 @@ class RoughnessNode:
             publish = self.pub_bins[rail].publish
             finite = np.isfinite(bins.roughness_m)
             if finite.any():
+                std = None if bins.std_m is None else bins.std_m[finite]
                 raw = encode_point_stamped(now.nanoseconds, bins.chainage_m[finite],
-                                           bins.roughness_m[finite], frame)
+                                           bins.roughness_m[finite], frame, std)
                 for row in raw:
                     publish(row.tobytes())
+        if out['quality']:
+            self.pub_quality.publish(quality_array(now.to_msg(), out['quality'],
+                                                   DiagnosticStatus.WARN))
         for defect in out['defects']:
             level = DiagnosticStatus.ERROR if defect.severe else DiagnosticStatus.WARN
             self.pub_defects.publish(defect_array(now.to_msg(), defect, level))

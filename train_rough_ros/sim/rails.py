@@ -11,6 +11,13 @@ Profile synthesis: on a grid of ``dx_m`` (1 mm), every FFT bin ``k`` of wavenumb
 one-sided PSD ``S(kappa) = sigma_b^2 / (kappa (2^(1/6) - 2^(-1/6)))`` spreading a band's
 variance ``sigma_b^2 = r_0^2 10^(L(lambda)/10)`` evenly over it; so a band's level equals the
 target by construction, up to the bins' placement at the band edges.
+
+Roughness zones (a freshly ground stretch, a rougher one): the random profile, and only it
+(not the defects), is scaled by ``g(x) = 10^(D(x) / 20)``, ``D(x) = sum_z d_z w_z(x)`` with
+``d_z`` a zone's ``level_offset_db`` and ``w_z`` its window, 1 over ``[from_m, to_m]`` and
+falling to 0 by a raised cosine over ``transition_m`` outside each end
+(:func:`~train_rough_ros.sim.track_line.zone_window`, the track zones' shape): inside a zone
+every band's level is ``level_offset_db + d_z``; overlapping zones add in dB.
 """
 from dataclasses import dataclass
 from typing import List, Sequence
@@ -19,6 +26,7 @@ import numpy as np
 
 from ..analysis.spectra import R0_M, iso3095_level_db
 from ..model.vehicle import SIDES
+from .track_line import zone_window
 
 _BAND_WIDTH = 2 ** (1 / 6) - 2 ** (-1 / 6)      # 1/3-octave bandwidth / centre wavenumber
 RAILS = SIDES                  # rail i lies under the wheels on side i (rows of rail_m)
@@ -42,6 +50,24 @@ class Defect:
         inside = np.abs(xi) < 0.5
         bump = np.where(inside, np.cos(np.pi * xi) ** 2, 0.0)
         return (1.0 if self.peak else -1.0) * self.depth_m * bump
+
+
+@dataclass(frozen=True)
+class RoughnessZone:
+    """A stretch whose random roughness lies ``level_offset_db`` off the scenario's level."""
+
+    from_m: float
+    to_m: float
+    level_offset_db: float
+    transition_m: float = 5.0        # raised-cosine ramp outside each end
+
+
+def roughness_gain(x_m: np.ndarray, zones: Sequence[RoughnessZone]) -> np.ndarray:
+    """Return ``g(x) = 10^(D(x) / 20)``, the random profile's scale (module docstring)."""
+    offset_db = np.zeros_like(np.asarray(x_m, dtype=float))
+    for zone in zones:
+        offset_db += zone.level_offset_db * zone_window(x_m, zone)
+    return 10.0 ** (offset_db / 20.0)
 
 
 def target_level_db(wavelength_m, level_offset_db: float, longest_m: float,
@@ -121,12 +147,18 @@ def make_rails(x0_m: float, x1_m: float, dx_m: float, level_offset_db: float,
                defects: Sequence[Defect], seed: int, run_in_start_m: float,
                run_in_length_m: float, wheel_radius_m: float, envelope: bool = True,
                longest_m: float = 3.0, shortest_m: float = 0.01,
-               random: bool = True) -> RailProfiles:
-    """Synthesise both rails on ``[x0_m, x1_m]``: independent random profiles + defects."""
+               random: bool = True,
+               zones: Sequence[RoughnessZone] = ()) -> RailProfiles:
+    """Synthesise both rails on ``[x0_m, x1_m]``: independent random profiles + defects.
+
+    ``zones`` scale the random profiles only (:func:`roughness_gain`), not the defects.
+    """
     n = int(np.ceil((x1_m - x0_m) / dx_m)) + 1
     x = x0_m + dx_m * np.arange(n)
     rng = np.random.default_rng(seed)
     window = run_in_window(x, run_in_start_m, run_in_length_m)
+    if zones:
+        window = window * roughness_gain(x, zones)
     rails = np.empty((2, n))
     for i, rail in enumerate(RAILS):
         profile = synthesize_profile(n, dx_m, level_offset_db, rng, longest_m, shortest_m)

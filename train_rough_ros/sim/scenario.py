@@ -2,8 +2,9 @@
 
 A scenario says which vehicle runs how far, how fast, on what rails and track (``track:``,
 the filter's track description; ``track_variation:``, the simulator's own stiffness variation
-along the line, :mod:`.track_line`), and what its sensors and odometry are like. Unknown keys
-and bad values are one-line ``UserError``s.
+along the line, :mod:`.track_line`; ``roughness_zones:``, stretches of rougher or smoother
+random roughness, :class:`.rails.RoughnessZone`), and what its sensors and odometry are like.
+Unknown keys and bad values are one-line ``UserError``s.
 """
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -17,7 +18,7 @@ from ..io.yamlio import load_yaml
 from ..model.linear import Track
 from ..model.track_file import load_track, track_from_dict
 from ..paths import config_path
-from .rails import DEFECT_KINDS, Defect, RAILS
+from .rails import DEFECT_KINDS, Defect, RAILS, RoughnessZone
 from .track_line import TrackVariation, Void, Zone
 
 SPEED_PROFILES = ('constant', 'ramp', 'sinusoidal', 'stop_and_go')
@@ -119,6 +120,7 @@ class Scenario:
     longest_wavelength_m: float = 3.0
     shortest_wavelength_m: float = 0.01
     defects: Tuple[Defect, ...] = ()
+    roughness_zones: Tuple[RoughnessZone, ...] = ()   # e.g. a freshly ground stretch
     track: Optional[Track] = None
     track_variation: Optional[TrackVariation] = None   # only with a track
     sensors: Sensors = field(default_factory=Sensors)
@@ -144,6 +146,11 @@ class Scenario:
         """Plain-data form (written to ``truth/scenario.yaml``)."""
         data = asdict(self)
         data['defects'] = [asdict(d) for d in self.defects]
+        if self.roughness_zones:
+            data['roughness_zones'] = [asdict(z) for z in self.roughness_zones]
+        else:
+            # Left out when empty: the truth of a run without zones reads as before them.
+            data.pop('roughness_zones')
         data.pop('source')
         return data
 
@@ -176,6 +183,9 @@ _NUMBERS = {
                         'ballast_correlation_m': dict(low=0.1), 'variation_seed': _SEED},
     'zones': {'from_m': _SIGNED, 'to_m': _SIGNED, 'pad_factor': _POSITIVE,
               'ballast_factor': _POSITIVE, 'transition_m': _NONNEGATIVE},
+    'roughness_zones': {'from_m': _SIGNED, 'to_m': _SIGNED,
+                        'level_offset_db': dict(low=-60.0, high=20.0),
+                        'transition_m': _NONNEGATIVE},
     'voids': {'chainage_m': _SIGNED, 'sleepers': dict(low=1, integer=True),
               'factor': dict(low=0.0, high=1.0, low_open=True)},
 }
@@ -255,6 +265,21 @@ def _entries(source: str, key: str, entries, cls, required: Tuple[str, ...]) -> 
     return tuple(out)
 
 
+def _roughness_zones(source: str, entries) -> Tuple[RoughnessZone, ...]:
+    """Read ``roughness_zones:`` (:class:`.rails.RoughnessZone`): each needs ``to_m > from_m``."""
+    key = 'roughness_zones'
+    if entries is not None and (not isinstance(entries, list)
+                                or not all(isinstance(e, dict) for e in entries)):
+        fail(source, key, 'must be a list of {from_m, to_m, level_offset_db, transition_m} '
+             f'mappings, got {entries!r}')
+    zones = _entries(source, key, entries, RoughnessZone, ('from_m', 'to_m', 'level_offset_db'))
+    for i, zone in enumerate(zones):
+        if zone.to_m <= zone.from_m:
+            fail(source, f'{key}[{i}].to_m', f'must be > from_m ({zone.from_m:g}), '
+                 f'got {zone.to_m:g}')
+    return zones
+
+
 def _track_variation(source: str, data, track: Optional[Track]) -> Optional[TrackVariation]:
     """Read ``track_variation:`` (:mod:`.track_line`); it needs a flexible ``track:``."""
     if data is None:
@@ -292,11 +317,12 @@ def _top_level(source: str, data: dict) -> dict:
 def scenario_from_dict(data: dict, source: str = '<memory>') -> Scenario:
     """Validate a parsed scenario file."""
     check_keys(data, allowed=_TEXT + _FLAGS + tuple(_NUMBERS['']) + tuple(_SECTIONS)
-               + ('defects', 'track', 'track_variation'),
+               + ('defects', 'roughness_zones', 'track', 'track_variation'),
                required=('name', 'vehicle', 'length_m', 'speed'), source=source)
     track = _track(source, data.get('track'))
     scenario = Scenario(
         **_top_level(source, data), defects=_defects(source, data.get('defects')), track=track,
+        roughness_zones=_roughness_zones(source, data.get('roughness_zones')),
         track_variation=_track_variation(source, data.get('track_variation'), track),
         source=source,
         **{key: _section(source, key, data.get(key), cls) for key, cls in _SECTIONS.items()})

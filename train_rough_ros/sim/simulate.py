@@ -127,7 +127,7 @@ def _rails(scenario: Scenario, vehicle: Vehicle, offsets_m: np.ndarray,
                       envelope=scenario.wheel_envelope,
                       longest_m=scenario.longest_wavelength_m,
                       shortest_m=scenario.shortest_wavelength_m,
-                      random=scenario.random_roughness)
+                      random=scenario.random_roughness, zones=scenario.roughness_zones)
 
 
 class _WheelInputs:
