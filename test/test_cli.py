@@ -85,3 +85,21 @@ def test_wrong_tracks_exit_nonzero_with_one_line(tmp_path):
         lines = out.stderr.strip().splitlines()
         assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
         assert not (tmp_path / 'o').exists()
+
+
+def test_demo_runs_the_main_job(tmp_path):
+    """``train-rough demo`` (what ``make demo`` runs) processes its bag into the outputs.
+
+    Given a bag already simulated (the committed 6 s one, where the demo looks for it), it
+    reuses it and goes on to process, evaluate and report, as on a fresh machine after the
+    simulation.
+    """
+    import shutil
+    from conftest import ROOT
+    shutil.copytree(ROOT / 'bags' / 'default_short', tmp_path / 'bag')
+    result = run('demo', '--out', str(tmp_path))
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert 'reusing the simulated bag' in result.stdout
+    for name in ('roughness.csv', 'quality.csv', 'sections.csv', 'summary.json',
+                 'report.html', 'roughness.png'):
+        assert (tmp_path / 'processed' / name).is_file(), name

@@ -169,8 +169,13 @@ def format_process_summary(summary, out_dir) -> str:
         lines.append(f"defects: {summary['defects_found']} found")
     lines += [f'warning: {w}' for w in summary.get('warnings', [])]
     lines += [f'assumed: {a}' for a in summary.get('assumed_defaults', [])]
-    lines.append(f'outputs in {out_dir}: roughness.csv, defects.csv, sections.csv, '
+    lines.append(f'outputs in {out_dir}: roughness.csv, quality.csv, defects.csv, sections.csv, '
                  'summary.json, roughness.png, sections.png, report.html')
+    quality = summary.get('quality', {})
+    if quality:
+        lines.append('valid: ' + ', '.join(
+            f"{rail} rail {100 * q['valid_fraction']:.1f} %" for rail, q in quality.items()
+            if q.get('valid_fraction') is not None) + ' of the bins (why not: quality.csv)')
     return '\n'.join(lines)
 
 
@@ -253,11 +258,13 @@ def _cmd_demo(args) -> int:
         print(f'\ntrain-rough demo: reusing the simulated bag {bag}')
     else:
         print(f'\ntrain-rough demo: simulating the default scenario into {bag}')
-        _cmd_simulate(argparse.Namespace(scenario='default', out=str(bag), quiet=False))
+        # Through the parser: every option the subcommand has gets its default.
+        _cmd_simulate(build_parser().parse_args(['simulate', '--scenario', 'default',
+                                                 '--out', str(bag)]))
     out = Path(args.out) / 'processed'
     print(f'\ntrain-rough demo: processing {bag} into {out}')
-    _cmd_process(argparse.Namespace(bag=str(bag), vehicle=str(vehicle_path), out=str(out),
-                                    params=None, track=None, quiet=False, calibrate=False))
+    _cmd_process(build_parser().parse_args(['process', str(bag), '--vehicle', str(vehicle_path),
+                                            '--out', str(out)]))
     print(f'\ntrain-rough demo: look at {out / "roughness.png"}')
     return 0
 
