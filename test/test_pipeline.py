@@ -162,3 +162,27 @@ def test_front_end_counts_late_duplicate_and_invalid_samples():
     assert front.counters.late == [2, 0]
     front.add_imu(0, stamps - 3_000_000_000, np.ones(10))        # 3 s back: a time jump
     assert front.take().time_jump and front.counters.time_jumps == 1
+
+
+def test_the_smoother_streams_like_the_filter(coach, recording, tmp_path):
+    """``filter: smoother`` through the same pipeline: chunk-invariant, every bin out, accurate.
+
+    Its rows come 0.4 s late (a lag queue of stamps) and its last 0.4 s at the end by its
+    flush; against the truth as good as the filter (docs/smoother_results.md).
+    """
+    from train_rough_ros.app.process import process_bag
+    params = replace(PARAMS, filter='smoother', scale_calibration=False)
+    lo, hi = _span(recording)
+    one, _ = _feed(LiveEstimator(coach, params, 1000.0), recording, [lo, hi])
+    chunked, _ = _feed(LiveEstimator(coach, params, 1000.0), recording,
+                       list(range(lo, hi, 50_000_000)) + [hi])
+    filtered, _ = _feed(LiveEstimator(coach, replace(params, filter='steady_state'), 1000.0),
+                        recording, [lo, hi])
+    for rail, ref in one.items():
+        np.testing.assert_array_equal(chunked[rail].chainage_m, ref.chainage_m)
+        np.testing.assert_allclose(chunked[rail].roughness_m, ref.roughness_m, rtol=0,
+                                   atol=ROUNDING_M)
+        assert abs(len(ref.chainage_m) - len(filtered[rail].chainage_m)) <= 2   # none lost
+    summary = process_bag(BAG, coach, tmp_path / 'out', params, figure=False)
+    for acc in summary['accuracy'].values():
+        assert acc['correlation'] >= 0.97 and acc['max_abs_level_error_db'] <= 1.5, acc
