@@ -95,14 +95,14 @@ def test_noise_floor_grows_with_speed_and_noise():
     np.testing.assert_allclose(four.table_m2, 4 * base.table_m2, rtol=1e-12)
 
 
-def test_section_level_uncertainty_formula():
-    stat, model, total = unc.section_level_uncertainty_db(np.array([1.0, 0.08]), 100.0,
-                                                          np.array([0.0, 0.5]))
-    # 1 m band over 100 m: nu = 2 * 0.2316 * 100 / 1.5 = 30.9 -> 4.343 sqrt(2 / 30.9) dB.
-    assert stat[0] == pytest.approx(4.3429 * np.sqrt(2 / (2 * 0.23161 * 100 / 1.5)), rel=1e-3)
-    assert stat[1] == pytest.approx(stat[0] * np.sqrt(0.08), rel=1e-6)
-    assert model[0] == 0.0 and model[1] == pytest.approx(20 * np.log10(1.5))
-    np.testing.assert_allclose(total, np.hypot(stat, model))
+def test_section_level_error_formula():
+    """The calibrated table at its points, x2 for a quarter of the length, noise in quadrature."""
+    lam, u = (np.array(a) for a in unc.SECTION_LEVEL_ERROR_DB)
+    np.testing.assert_allclose(unc.section_level_error_db(lam, 100.0), u, rtol=1e-12)
+    np.testing.assert_allclose(unc.section_level_error_db(lam, 25.0), 2 * u, rtol=1e-12)
+    with_noise = unc.section_level_error_db(lam[:2], 100.0, np.array([0.0, 1.0]))
+    assert with_noise[0] == pytest.approx(u[0])
+    assert with_noise[1] == pytest.approx(np.hypot(u[1], 10 * np.log10(2.0)))
 
 
 def test_octave_bands_cover_the_band():

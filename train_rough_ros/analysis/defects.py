@@ -236,11 +236,14 @@ class _Path:
         spreads = np.full((len(self.kernels), len(blocks)), np.inf)  # too little background
         lo = max(0, int(blocks[0]) - self.background - self.offset)
         hi = min(int(blocks[-1]) + self.lookahead, self.end) - self.offset
-        # The common case, every bin known, the windows whole: same-length windows, one
-        # median per group of blocks (groups stay in cache); the rest one by one.
+        # The common case, every bin of a block's windows known, the windows whole:
+        # same-length windows, one median per group of blocks (groups stay in cache); the
+        # rest one by one (an unknown bin slows only the blocks whose windows hold it).
         fast = (blocks >= self.background) & (blocks + self.lookahead <= self.end)
-        if not np.all(self.known[lo:hi]):
-            fast[:] = False
+        unknown = np.concatenate([[0], np.cumsum(~self.known[lo:hi])])
+        first = np.clip(blocks - self.background - self.offset - lo, 0, hi - lo)
+        last = np.clip(blocks + self.lookahead - self.offset - lo, 0, hi - lo)
+        fast &= unknown[last] == unknown[first]
         steps = np.arange(0, self.background, STRIDE)
         ahead = np.arange(0, self.lead, STRIDE) + self.block + self.guard
         ready = np.flatnonzero(fast)

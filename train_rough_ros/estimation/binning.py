@@ -46,10 +46,6 @@ class Bins:
         return Bins(*[None if a is None else a[index] for a in
                       (self.chainage_m, self.roughness_m, self.flags, self.std_m)])
 
-    def with_roughness(self, roughness_m: np.ndarray) -> 'Bins':
-        """Return the same bins with other values (e.g. a component taken out)."""
-        return replace(self, roughness_m=roughness_m)
-
 
 def bandpass_taps(bin_m: float, longest_m: float, shortest_m: float,
                   length_m: Optional[float] = None) -> np.ndarray:
@@ -359,44 +355,33 @@ def concatenate_bins(parts: Sequence[Bins]) -> Bins:
 
 
 class BinCarrier:
-    """Keeps the bins' per-bin fields (flags, std) while a stage holds their values.
+    """Keeps the bins' flags while a stage holds their values.
 
     A stage that takes bins and hands out (some of) them later with other values (the
     sleeper-line removal) passes only chainage and roughness; ``put`` the bins going in,
-    ``attach`` the ones coming out to get their flags and std back, matched by chainage.
+    ``attach`` the ones coming out to get their flags back, matched by chainage (the std
+    comes after that stage, :mod:`~train_rough_ros.pipeline.uncertainty_stage`).
     """
 
     def __init__(self, bin_m: float):
         self.bin_m = bin_m
         self.chainage_m = np.zeros(0)
-        self.flags: Optional[np.ndarray] = None
-        self.std_m: Optional[np.ndarray] = None
+        self.flags = np.zeros(0, np.uint8)
 
     def put(self, bins: Bins) -> None:
-        """Keep the fields of ``bins`` (increasing chainage, after those kept)."""
+        """Keep the flags of ``bins`` (increasing chainage, after those kept; None: valid)."""
+        flags = np.zeros(len(bins.chainage_m), np.uint8) if bins.flags is None else bins.flags
         self.chainage_m = np.concatenate([self.chainage_m, bins.chainage_m])
-        for name in ('flags', 'std_m'):
-            new = getattr(bins, name)
-            if new is not None:
-                old = getattr(self, name)
-                old = np.zeros(len(self.chainage_m) - len(new), new.dtype) if old is None else old
-                setattr(self, name, np.concatenate([old, new]))
+        self.flags = np.concatenate([self.flags, flags])
 
     def attach(self, bins: Bins) -> Bins:
-        """Return ``bins`` with the fields kept for their chainages; forget those before."""
+        """Return ``bins`` with the flags kept for their chainages; forget those before."""
         if not len(bins.chainage_m) or not len(self.chainage_m):
             return bins
         at = np.clip(np.searchsorted(self.chainage_m, bins.chainage_m - 0.5 * self.bin_m),
                      0, len(self.chainage_m) - 1)
         found = np.abs(self.chainage_m[at] - bins.chainage_m) < 0.5 * self.bin_m
-        out = bins
-        if self.flags is not None:
-            out = replace(out, flags=np.where(found, self.flags[at], quality.NO_DATA)
-                          .astype(np.uint8))
-        if self.std_m is not None:
-            out = replace(out, std_m=np.where(found, self.std_m[at], np.nan))
         keep = int(at[-1]) + 1
-        self.chainage_m = self.chainage_m[keep:]
-        self.flags = None if self.flags is None else self.flags[keep:]
-        self.std_m = None if self.std_m is None else self.std_m[keep:]
-        return out
+        flags = np.where(found, self.flags[at], quality.NO_DATA).astype(np.uint8)
+        self.chainage_m, self.flags = self.chainage_m[keep:], self.flags[keep:]
+        return replace(bins, flags=flags)

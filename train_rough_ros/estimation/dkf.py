@@ -148,13 +148,13 @@ class DualKalmanFilter:
         With a :attr:`readout` (rows on ``[x; p]``), :attr:`last_readout` holds its values.
         """
         out = np.empty((len(Y), self.B.shape[1]))
-        states = np.empty((len(Y), len(self.x) + out.shape[1]))
+        readout = None if self.readout is None else np.empty((len(Y), len(self.readout)))
         for k, y in enumerate(Y):
             out[k] = self.step(y)
-            states[k] = np.concatenate([self.x, self.p])
-        if self.readout is not None:
-            self.last_readout, self._previous = _averaged(states @ self.readout.T,
-                                                          self._previous)
+            if readout is not None:
+                readout[k] = self.readout @ np.concatenate([self.x, self.p])
+        if readout is not None:
+            self.last_readout, self._previous = _averaged(readout, self._previous)
         return out
 
 

@@ -120,7 +120,7 @@ class FilterModel:
     linear: object = field(repr=False)
     ss: object = field(repr=False)
     template: object = field(repr=False)
-    flight_deflection_m: Optional[np.ndarray] = field(default=None, repr=False)
+    flight_deflection_m: np.ndarray = field(repr=False)   # contact.flight_deflection_m
 
 
 @dataclass
@@ -418,7 +418,7 @@ class RoughnessEstimator:
         after a restart, and below 1 Hz the contact force of the lower part has nothing real.
         """
         deflection = getattr(dkf, 'last_readout', None)
-        if deflection is None or self.model.flight_deflection_m is None:
+        if deflection is None:
             return None
         dynamic, self._flight_zi = sosfilt(self._drift_sos, deflection, self._flight_zi)
         return dynamic < self.model.flight_deflection_m[None, :]

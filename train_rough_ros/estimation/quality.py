@@ -56,11 +56,6 @@ FLIGHT_LEAD_M = 0.15          # ... and this much before: the estimate dips ~5 m
 MERGE_M = 0.1                 # stretches of one reason closer than this are one
 
 
-def reason_names(flags: int) -> List[str]:
-    """Return the names of the reasons set in ``flags``, in bit order."""
-    return [name for bit, name in REASONS.items() if flags & bit]
-
-
 def flags_of_gaps(values: np.ndarray, flags: np.ndarray, carry: int = 0):
     """Split the flags of the kept samples from those of the left-out ones between them.
 

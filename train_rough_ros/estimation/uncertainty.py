@@ -41,8 +41,7 @@ The fused, band-limited roughness of a bin, ``r_hat = r + e``, is wrong by ``e =
 
 ``std = sqrt(var_n(v) + var_m)`` per bin: :class:`BinUncertainty` (streaming, chunk-invariant);
 per 1/3-octave section level: :func:`section_level_error_db` (calibrated on the section
-levels' own errors; :func:`section_level_uncertainty_db`, the variability of a section's
-level as an estimate of the rail's spectrum, is the statistical part alone).
+levels' own errors).
 """
 from dataclasses import dataclass
 from typing import Optional, Sequence, Tuple
@@ -87,6 +86,14 @@ def input_noise_spectrum(F: np.ndarray, H: np.ndarray, n_state: int, r_mps2_sq,
     return out
 
 
+def noise_omega(n_freq: int) -> np.ndarray:
+    """Return the frequency grid (rad per sample) of :class:`NoiseFloor`.
+
+    Midpoints of a uniform grid on (0, pi): never w = 0, where F has its double pole.
+    """
+    return (np.arange(n_freq) + 0.5) * np.pi / n_freq
+
+
 class NoiseFloor:
     """Variance of one rail's fused band-limited roughness from the measurement noise, (a).
 
@@ -97,18 +104,20 @@ class NoiseFloor:
     ``var_n(v)`` of the module docstring, interpolated in a table over ``speeds_mps``.
     ``cross_terms``: keep the noise shared by two wheels of the rail (the reduced model has no
     coupling between wheelsets, so there is none; the full model couples them via the bogie).
+    ``phi``: :func:`input_noise_spectrum` of ``inputs`` on :func:`noise_omega` if already
+    computed (the costly part: one solve per frequency, the same for every rail).
     """
 
     def __init__(self, F, H, n_state: int, r_mps2_sq, fs_hz: float, inputs: Sequence[int],
                  weights: Sequence[float], offsets_m: Sequence[float], taps: np.ndarray,
                  bin_m: float, drift_sos: Optional[np.ndarray] = None,
                  speeds_mps: np.ndarray = DEFAULT_SPEEDS_MPS, n_freq: int = 4096,
-                 cross_terms: bool = True):
+                 cross_terms: bool = True, phi: Optional[np.ndarray] = None):
         self.fs_hz, self.bin_m = float(fs_hz), float(bin_m)
-        # Midpoints of a uniform grid on (0, pi): never w = 0, where F has its double pole.
-        omega = (np.arange(n_freq) + 0.5) * np.pi / n_freq
+        omega = noise_omega(n_freq)
         self.f_hz = omega * fs_hz / (2 * np.pi)
-        phi = input_noise_spectrum(F, H, n_state, r_mps2_sq, omega, inputs)
+        if phi is None:        # else given: the inputs' block of one computed for all wheels
+            phi = input_noise_spectrum(F, H, n_state, r_mps2_sq, omega, inputs)
         a = np.asarray(weights, dtype=float)
         a = a / a.sum()
         # One-sided density (2 / fs per sample) times df, the interpolation's sinc^4 and the
@@ -122,9 +131,10 @@ class NoiseFloor:
             np.abs(phi - phi * np.eye(len(a))[None]) > 1e-9 * np.abs(phi).max())
         self.speeds_mps = np.asarray(speeds_mps, dtype=float)
         self.taps = np.asarray(taps, dtype=float)
+        spectrum = _taps_spectrum(self.taps)            # once: the same for every speed
         variance = np.empty(len(self.speeds_mps))
         for i, v in enumerate(self.speeds_mps):
-            gain = _taps_power(self.taps, self.f_hz / v * bin_m)
+            gain = _power_at(spectrum, self.f_hz / v * bin_m)
             if coupled:
                 shift = np.exp(2j * np.pi * self.f_hz[:, None, None]
                                * (offsets[None, None, :] - offsets[None, :, None]) / v)
@@ -142,17 +152,24 @@ class NoiseFloor:
 
     def variance_with_taps_m2(self, taps: np.ndarray, speed_mps: float) -> float:
         """``var_n`` through other spatial ``taps`` (one band's) at one speed, no cross terms."""
-        return float(np.sum(self.diagonal * _taps_power(np.asarray(taps, dtype=float),
-                                                        self.f_hz / speed_mps * self.bin_m)))
+        spectrum = _taps_spectrum(np.asarray(taps, dtype=float))
+        return float(np.sum(self.diagonal * _power_at(spectrum, self.f_hz / speed_mps
+                                                      * self.bin_m)))
 
 
-def _taps_power(taps: np.ndarray, cycles_per_bin: np.ndarray) -> np.ndarray:
-    """``|B|^2`` at ``cycles_per_bin`` from a finely zero-padded FFT of the taps."""
-    size = 1 << 18
-    power = np.abs(np.fft.rfft(taps, size)) ** 2
+_SPECTRUM_SIZE = 1 << 18         # the taps' zero-padded FFT: |B|^2 on a fine grid
+
+
+def _taps_spectrum(taps: np.ndarray) -> np.ndarray:
+    """``|B|^2`` of the taps on ``_SPECTRUM_SIZE`` points per cycle (half of them kept)."""
+    return np.abs(np.fft.rfft(taps, _SPECTRUM_SIZE)) ** 2
+
+
+def _power_at(spectrum: np.ndarray, cycles_per_bin: np.ndarray) -> np.ndarray:
+    """``|B|^2`` at ``cycles_per_bin``, interpolated in :func:`_taps_spectrum`'s grid."""
     nu = np.mod(cycles_per_bin, 1.0)
     nu = np.minimum(nu, 1.0 - nu)                        # |B| is even and 1-periodic
-    return np.interp(nu * size, np.arange(len(power)), power)
+    return np.interp(nu * _SPECTRUM_SIZE, np.arange(len(spectrum)), spectrum)
 
 
 # ---------------------------------------------------------------------------- (b) model error
@@ -330,22 +347,15 @@ class BinUncertainty:
         finally:
             self._r, self._v, self._pushed, self._emitted = saved
 
-    def band_relative_error(self, centre_m, speed_mps: float, band_variance_m2=None):
-        """Return ``rho``, the relative error of 1/3-octave bands centred on ``centre_m``.
+    def noise_share(self, speed_mps: float, band_variance_m2) -> np.ndarray:
+        """Return the noise floor's share ``var_n,b / P_b`` of 1/3-octave bands (variance ``P_b``).
 
-        The model part ``alpha``, plus the noise floor's share where the band's estimated
-        variance is given.
-        The noise's share spreads ``var_n`` over the identifiable band in proportion to the
-        bandwidth in log wavelength (a flat noise level per octave: an approximation).
+        ``var_n`` spread over the identifiable band in proportion to the bandwidth in log
+        wavelength (a flat noise level per octave: an approximation).
         """
-        centre = np.asarray(centre_m, dtype=float)
-        alpha = np.array([float(self.table.at(speed_mps, c)) for c in np.atleast_1d(centre)])
-        if band_variance_m2 is None:
-            return alpha.reshape(centre.shape)
         octaves = np.log2(self.edges_m[0] / self.edges_m[-1])
         noise = float(self.noise.variance_m2(speed_mps)) / (3.0 * octaves)
-        rho2 = alpha ** 2 + noise / np.maximum(np.asarray(band_variance_m2, dtype=float), 1e-30)
-        return np.sqrt(rho2).reshape(centre.shape)
+        return noise / np.maximum(np.asarray(band_variance_m2, dtype=float), 1e-30)
 
     def fit_samples(self, estimate_m: np.ndarray, error_m: np.ndarray, valid: np.ndarray,
                     speed_mps: np.ndarray) -> dict:
@@ -423,6 +433,9 @@ def rail_uncertainties(estimator, model=None, window_m: float = 1.0,
         SteadyStateDKF(estimator.ss, estimator.covariances)
     layout = 'both_rails' if len(estimator.rails) > 1 else 'one_side'
     longest = estimator.params.longest_wavelength_m
+    # The noise spectrum of every input at once; each rail takes its block.
+    phi = input_noise_spectrum(steady.F, steady.H, steady.n, estimator.covariances.r,
+                               noise_omega(4096))
     out = {}
     for rail, wheels in estimator.rails.items():
         columns = [estimator.inputs.index(w) for w in wheels]
@@ -430,36 +443,11 @@ def rail_uncertainties(estimator, model=None, window_m: float = 1.0,
                            estimator.fs_hz, columns, [estimator.weights[w] for w in wheels],
                            [estimator.offsets[w] for w in wheels],
                            estimator.taps if taps is None else taps,
-                           estimator.params.bin_m, estimator._drift_sos)
+                           estimator.params.bin_m, estimator._drift_sos,
+                           phi=phi[:, columns][:, :, columns])
         out[rail] = BinUncertainty(estimator.params.bin_m, shortest_m or estimator.shortest_m,
                                    longest, noise, model[layout], layout, window_m, lookahead_m)
     return out
-
-
-def section_level_uncertainty_db(centre_m, section_m: float, relative_error,
-                                 hann: bool = True):
-    """Uncertainty (dB, one standard deviation) of a section's 1/3-octave band levels.
-
-    ``centre_m``: band centre wavelengths; ``section_m``: the valid length of the section;
-    ``relative_error``: ``rho``, the error's rms over the estimate's in each band (from
-    :meth:`BinUncertainty.band_relative_error`). Returns ``(statistical, model, total)``:
-
-    - statistical: a band level is the variance of a random profile seen over ``L`` m: its
-      ``nu = 2 B L / xi`` degrees of freedom (``B = lambda_c^-1 (2^{1/6} - 2^{-1/6})`` the
-      bandwidth in cycles/m, ``xi = 1.5`` the Hann window's noise bandwidth in bins) give a
-      relative standard deviation ``sqrt(2 / nu)``, ``u_s = 10 lg(e) sqrt(2 / nu)`` dB: how
-      well the section's level estimates the rail's spectrum (not the error against the
-      same section's truth);
-    - model: an error of relative rms ``rho`` in the band, taken as coherent with the
-      roughness (a gain error, the worse case): ``u_m = 20 lg(1 + rho)`` dB;
-    - total: ``sqrt(u_s^2 + u_m^2)``.
-    """
-    centre = np.asarray(centre_m, dtype=float)
-    bandwidth = (2 ** (1 / 6) - 2 ** (-1 / 6)) / centre
-    dof = 2.0 * bandwidth * section_m / (1.5 if hann else 1.0)
-    statistical = 10 * np.log10(np.e) * np.sqrt(2.0 / np.maximum(dof, 1e-9))
-    model = 20 * np.log10(1.0 + np.asarray(relative_error, dtype=float))
-    return statistical, model, np.hypot(statistical, model)
 
 
 # A section's band level against the same section's truth (valid bins, defect zones
@@ -481,8 +469,8 @@ def section_level_error_db(centre_m, valid_m: float, noise_share=None) -> np.nda
     The calibrated model part (:data:`SECTION_LEVEL_ERROR_DB`, interpolated in log
     wavelength, flat beyond its ends), grown as ``sqrt(100 m / valid_m)`` for a section of
     which only ``valid_m`` held (its error averages over fewer bins), and the noise floor's
-    share of the band (``noise_share = var_n,b / P_b``, :meth:`BinUncertainty.
-    band_relative_error`): ``10 lg(1 + share)``, in quadrature.
+    share of the band (``noise_share = var_n,b / P_b``, :meth:`BinUncertainty.noise_share`):
+    ``10 lg(1 + share)``, in quadrature.
     """
     centre = np.atleast_1d(np.asarray(centre_m, dtype=float))
     lam, u = (np.array(a, dtype=float) for a in SECTION_LEVEL_ERROR_DB)

@@ -114,7 +114,7 @@ class LiveEstimator:
                                       self.estimator.taps, self.estimator.shortest_m,
                                       self.detector_params, section_m=self.params.section_m,
                                       keep_sections=False)
-        # Each bin's std, after the sleeper line is out (as offline), at the latest speed.
+        # Each bin's std, after the sleeper line is out (as offline), at its speed.
         self.uncertainty = UncertaintyStage(self.estimator, self._speed_at)
         self._speed_track = (np.zeros(0), np.zeros(0))     # chainage (m), speed (m/s)
         # Sleeper passing out of the bins before the detectors and the topics (as offline).

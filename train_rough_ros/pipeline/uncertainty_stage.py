@@ -9,11 +9,12 @@ bins up to ``LOOKAHEAD_M`` ahead, so the stage holds that much of each rail's bi
 their +-dB against the section's own roughness (:func:`~train_rough_ros.estimation.
 uncertainty.section_level_error_db`).
 """
+from dataclasses import replace
 from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ..estimation.binning import Bins, concatenate_bins
+from ..estimation.binning import Bins, concatenate_bins, merge_bins
 from ..estimation.uncertainty import rail_uncertainties, section_level_error_db
 
 LOOKAHEAD_M = 1.0        # the bins a bin's std waits for (its model error's window)
@@ -54,7 +55,6 @@ class UncertaintyStage:
 
     def push_all(self, bins: Dict[str, Bins], flush: bool = False) -> Dict[str, Bins]:
         """Push, and with ``flush`` end the data too; the bins ready after both."""
-        from ..estimation.binning import merge_bins
         out = self.push(bins)
         return merge_bins(out, self.flush()) if flush else out
 
@@ -67,7 +67,7 @@ class UncertaintyStage:
         ready = held.take(slice(0, count))
         rest = held.take(slice(count, None))
         self._held[rail] = [rest] if len(rest.chainage_m) else []
-        return Bins(ready.chainage_m, ready.roughness_m, ready.flags, std)
+        return replace(ready, std_m=std)
 
     def section_uncertainty_db(self, rail: str, bands_m: Sequence[float], levels_db,
                                valid_length_m: float, speed_mps: float) -> np.ndarray:
@@ -77,9 +77,6 @@ class UncertaintyStage:
         if estimator is None or valid_length_m <= 0:
             return np.full(len(bands), np.nan)
         variance = (1e-6 * 10.0 ** (np.asarray(levels_db, dtype=float) / 20.0)) ** 2
-        # The noise floor's share of each band (band_relative_error minus its model part).
-        rho = estimator.band_relative_error(bands, speed_mps, variance)
-        alpha = estimator.band_relative_error(bands, speed_mps)
-        share = np.clip(rho ** 2 - alpha ** 2, 0.0, None)
+        share = estimator.noise_share(speed_mps, variance)
         out = section_level_error_db(bands, valid_length_m, share)
         return np.where(np.isfinite(levels_db), out, np.nan)
