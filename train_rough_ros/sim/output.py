@@ -1,4 +1,9 @@
-"""Write a simulated run as a bag with its truth (``BAG_DIR/truth/``, see INTERFACES.md)."""
+"""Write a simulated run as a bag with its truth (``BAG_DIR/truth/``, see INTERFACES.md).
+
+With a scenario's ``wheels:`` the truth adds ``wheels.csv``, ``wheel_profiles.csv`` and
+``wheel_flats.csv`` (:mod:`.wheels`; read back by :func:`.wheels.read_wheel_truth`); the rail
+files stay the rail's alone.
+"""
 from pathlib import Path
 import shutil
 from typing import Callable, Optional
@@ -28,6 +33,29 @@ def _write_track_csv(path: Path, result: SimulationResult) -> None:
     table = np.column_stack([x, line.pad_stiffness_n_per_m(x), line.ballast_stiffness_n_per_m(x)])
     np.savetxt(path, table, delimiter=',', fmt=['%.4f', '%.6e', '%.6e'],
                header='chainage_m,pad_stiffness_n_per_m,ballast_stiffness_n_per_m', comments='')
+
+
+def _write_wheel_truth(truth: Path, result: SimulationResult) -> None:
+    """Write the wheels as simulated: one row each, their profiles (long format), flats."""
+    with open(truth / 'wheels.csv', 'w', encoding='utf-8') as stream:
+        stream.write('wheel,rail,radius_m,circumference_m,dominant_order,dominant_amplitude_m,'
+                     'flats\n')
+        for wheel in result.wheels:
+            order, amplitude = wheel.dominant_order()
+            stream.write(f'{wheel.wheel},{wheel.rail},{wheel.radius_m:.7f},'
+                         f'{wheel.circumference_m:.7f},{order},{amplitude:.4e},'
+                         f'{len(wheel.flats)}\n')
+    table = np.vstack([np.column_stack([np.full(len(w.s_m), w.wheel), w.s_m, w.profile_m,
+                                        w.contact_m]) for w in result.wheels])
+    np.savetxt(truth / 'wheel_profiles.csv', table, delimiter=',',
+               fmt=['%d', '%.6f', '%.4e', '%.4e'], header='wheel,s_m,profile_m,contact_m',
+               comments='')
+    with open(truth / 'wheel_flats.csv', 'w', encoding='utf-8') as stream:
+        stream.write('wheel,rail,s_m,length_m,depth_m,first_strike_chainage_m\n')
+        for wheel in result.wheels:
+            for flat in wheel.flats:
+                stream.write(f'{wheel.wheel},{wheel.rail},{flat.s_m:.6f},{flat.length_m:.4f},'
+                             f'{flat.depth_m:.4e},{wheel.first_strike_chainage_m(flat):.4f}\n')
 
 
 def sensor_description(result: SimulationResult) -> SensorDescription:
@@ -95,6 +123,8 @@ def _write_truth(result: SimulationResult, truth: Path) -> None:
             stream.write(f'{wheel},{start_m:.4f},{end_m:.4f}\n')
     if result.track_line is not None:
         _write_track_csv(truth / 'track.csv', result)
+    if result.wheels is not None:
+        _write_wheel_truth(truth, result)
     shutil.copyfile(result.vehicle.source, truth / 'vehicle.yaml')
     scenario = result.scenario.to_dict()
     scenario['run'] = result.summary()

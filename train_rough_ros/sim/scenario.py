@@ -3,7 +3,8 @@
 A scenario says which vehicle runs how far, how fast, on what rails and track (``track:``,
 the filter's track description; ``track_variation:``, the simulator's own stiffness variation
 along the line, :mod:`.track_line`; ``roughness_zones:``, stretches of rougher or smoother
-random roughness, :class:`.rails.RoughnessZone`), and what its sensors and odometry are like.
+random roughness, :class:`.rails.RoughnessZone`), the wheels' out-of-roundness (``wheels:``,
+:class:`.wheels.WheelsSpec`), and what its sensors and odometry are like.
 Unknown keys and bad values are one-line ``UserError``s.
 """
 from dataclasses import asdict, dataclass, field
@@ -20,6 +21,7 @@ from ..model.track_file import load_track, track_from_dict
 from ..paths import config_path
 from .rails import DEFECT_KINDS, Defect, RAILS, RoughnessZone
 from .track_line import TrackVariation, Void, Zone
+from .wheels import N_WHEELS, Polygon, RandomPolygons, TreadRoughness, WheelFlat, WheelsSpec
 
 SPEED_PROFILES = ('constant', 'ramp', 'sinusoidal', 'stop_and_go')
 
@@ -125,6 +127,7 @@ class Scenario:
     track_variation: Optional[TrackVariation] = None   # only with a track
     sensors: Sensors = field(default_factory=Sensors)
     odometry: Odometry = field(default_factory=Odometry)
+    wheels: Optional[WheelsSpec] = None         # None: round wheels of the nominal radius
     internal_rate_hz: float = 20000.0
     wheel_envelope: bool = True
     profile_dx_m: float = 0.001
@@ -151,6 +154,10 @@ class Scenario:
         else:
             # Left out when empty: the truth of a run without zones reads as before them.
             data.pop('roughness_zones')
+        if self.wheels is None:
+            data.pop('wheels')                 # as roughness_zones: a run without reads as before
+        else:
+            data['wheels'] = _plain(data['wheels'])
         data.pop('source')
         return data
 
@@ -189,6 +196,23 @@ _NUMBERS = {
     'voids': {'chainage_m': _SIGNED, 'sleepers': dict(low=1, integer=True),
               'factor': dict(low=0.0, high=1.0, low_open=True)},
 }
+_WHEEL = dict(low=0, high=N_WHEELS - 1, integer=True)
+_NUMBERS.update({
+    'wheels': {'seed': _SEED, 'radius_spread_m': dict(low=0.0, high=0.02),
+               'radius_offsets_m': dict(low=-0.05, high=0.05)},
+    'wheels.roughness': {'level_offset_db': dict(low=-60.0, high=20.0),
+                         'longest_m': _POSITIVE, 'shortest_m': dict(low=0.002)},
+    'wheels.random_polygons': {'min_order': dict(low=1, high=200, integer=True),
+                               'max_order': dict(low=1, high=200, integer=True),
+                               'min_amplitude_m': dict(low=0.0, low_open=True, high=1e-3),
+                               'max_amplitude_m': dict(low=0.0, low_open=True, high=1e-3),
+                               'order_exponent': dict(low=0.0, high=4.0)},
+    'polygons': {'wheel': _WHEEL, 'order': dict(low=1, high=200, integer=True),
+                 'amplitude_m': dict(low=0.0, high=1e-3), 'phase_rad': _SIGNED},
+    # A flat up to 100 mm: the envelope's 50 mm reach either side spans it.
+    'flats': {'wheel': _WHEEL, 'length_m': dict(low=0.0, low_open=True, high=0.1),
+              'position_m': _NONNEGATIVE},
+})
 _SECTIONS = {'speed': SpeedProfile, 'sensors': Sensors, 'odometry': Odometry}
 _DEFECT_KEYS = ('chainage_m', 'rail', 'kind', 'depth_m', 'length_m', 'peak')
 
@@ -300,6 +324,77 @@ def _track_variation(source: str, data, track: Optional[Track]) -> Optional[Trac
     return TrackVariation(**numbers, zones=zones, voids=voids)
 
 
+def _plain(value):
+    """Tuples (of ``asdict``) as lists, so ``truth/scenario.yaml`` reads as a scenario does."""
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    return value
+
+
+def _wheel_part(source: str, key: str, data, cls):
+    """``wheels.roughness`` or ``wheels.random_polygons``: absent/false (none), true, a mapping."""
+    if data is None or data is False:
+        return None
+    if data is True:
+        return cls()
+    section = f'wheels.{key}'
+    check_keys(data, allowed=tuple(_NUMBERS[section]), source=source, section=section)
+    values = {name: (None if value is None and name == 'longest_m'
+                     else _number(value, f'{section}.{name}', source, section))
+              for name, value in data.items()}
+    part = cls(**values)
+    pairs = ((('shortest_m', 'longest_m'),) if cls is TreadRoughness
+             else (('min_order', 'max_order'), ('min_amplitude_m', 'max_amplitude_m')))
+    for low, high in pairs:
+        # A wavelength band must be open; an order or amplitude range may be one value.
+        bad = (getattr(part, low) >= getattr(part, high) if cls is TreadRoughness
+               else getattr(part, low) > getattr(part, high))
+        if getattr(part, high) is not None and bad:
+            fail(source, f'{section}.{low}', f"must be {'<' if cls is TreadRoughness else '<='} "
+                 f'{high} ({getattr(part, high):g})')
+    return part
+
+
+def _radius_offsets(source: str, value) -> Optional[Tuple[float, ...]]:
+    """``wheels.radius_offsets_m``: absent, or one offset (m) per wheel, 8 in wheel order."""
+    key = 'wheels.radius_offsets_m'
+    if value is None:
+        return None
+    if not isinstance(value, list) or len(value) != N_WHEELS:
+        fail(source, key, f'must be a list of {N_WHEELS} offsets (m) in wheel order '
+             f'(w1_left, w1_right, w2_left, ...), got {value!r}')
+    return tuple(_number(v, f'{key}[{i}]', source, 'wheels') for i, v in enumerate(value))
+
+
+def _wheels(source: str, data) -> Optional[WheelsSpec]:
+    """Read ``wheels:`` (:class:`.wheels.WheelsSpec`); absent: round wheels, as before it."""
+    if data is None:
+        return None
+    key = 'wheels'
+    if not isinstance(data, dict):
+        fail(source, key, 'must be a mapping of seed, roughness, random_polygons, polygons, '
+             f'flats, radius_offsets_m, radius_spread_m; got {data!r}')
+    check_keys(data, allowed=tuple(WheelsSpec.__dataclass_fields__), source=source,
+               section=key)
+    if data.get('radius_offsets_m') is not None and data.get('radius_spread_m'):
+        fail(source, f'{key}.radius_spread_m', 'give radius_offsets_m or radius_spread_m, '
+             'not both')
+    polygons = _entries(source, f'{key}.polygons', data.get('polygons'), Polygon,
+                        ('wheel', 'order', 'amplitude_m'))
+    flats = _entries(source, f'{key}.flats', data.get('flats'), WheelFlat,
+                     ('wheel', 'length_m'))
+    numbers = {name: _number(data[name], f'{key}.{name}', source, key)
+               for name in ('seed', 'radius_spread_m') if name in data}
+    return WheelsSpec(
+        **numbers, polygons=polygons, flats=flats,
+        roughness=_wheel_part(source, 'roughness', data.get('roughness'), TreadRoughness),
+        random_polygons=_wheel_part(source, 'random_polygons', data.get('random_polygons'),
+                                    RandomPolygons),
+        radius_offsets_m=_radius_offsets(source, data.get('radius_offsets_m')))
+
+
 def _top_level(source: str, data: dict) -> dict:
     """Validate the top-level scalars of a scenario (text, flags, numbers)."""
     values = {}
@@ -317,14 +412,14 @@ def _top_level(source: str, data: dict) -> dict:
 def scenario_from_dict(data: dict, source: str = '<memory>') -> Scenario:
     """Validate a parsed scenario file."""
     check_keys(data, allowed=_TEXT + _FLAGS + tuple(_NUMBERS['']) + tuple(_SECTIONS)
-               + ('defects', 'roughness_zones', 'track', 'track_variation'),
+               + ('defects', 'roughness_zones', 'track', 'track_variation', 'wheels'),
                required=('name', 'vehicle', 'length_m', 'speed'), source=source)
     track = _track(source, data.get('track'))
     scenario = Scenario(
         **_top_level(source, data), defects=_defects(source, data.get('defects')), track=track,
         roughness_zones=_roughness_zones(source, data.get('roughness_zones')),
         track_variation=_track_variation(source, data.get('track_variation'), track),
-        source=source,
+        wheels=_wheels(source, data.get('wheels')), source=source,
         **{key: _section(source, key, data.get(key), cls) for key, cls in _SECTIONS.items()})
     speed = scenario.speed
     if speed.kind == 'sinusoidal' and speed.amplitude_mps >= speed.speed_mps:

@@ -1,4 +1,8 @@
-"""Run a scenario: rails -> truth model -> sensors and odometry, in chunks, with progress.
+"""Run a scenario: rails (+ wheels) -> truth model -> sensors and odometry, in chunks.
+
+The contact input of wheel ``w`` is its rail's contact profile at the wheel's chainage plus,
+with a ``wheels:`` section, the wheel's own contact profile at its rolled distance
+(:mod:`.wheels`); without one, exactly the rail's, as before wheels existed.
 
 Sensor chain per axle box (REP 145): specific force ``a_z + g`` at the internal rate, a causal
 Butterworth anti-alias filter (order ``aa_order``, cut-off ``aa_cutoff_hz``), decimation to
@@ -16,6 +20,7 @@ from .scenario import Scenario
 from .rails import RAILS, RailProfiles, make_rails
 from .track_line import TrackLine
 from .truth import TruthIntegrator, build_truth_system
+from .wheels import WheelContact, WheelProfile, make_wheels
 
 CHUNK_S = 1.0
 
@@ -48,6 +53,7 @@ class SimulationResult:
     # (wheel, first_chainage_m, last_chainage_m) of every stretch a wheel was off the rail.
     contact_loss_intervals: List[Tuple[int, float, float]] = field(default_factory=list)
     track_line: Optional[TrackLine] = None          # the support stiffness along the line
+    wheels: Optional[List[WheelProfile]] = None     # the 8 wheels (None: round, nominal)
 
     @property
     def duration_s(self) -> float:
@@ -137,8 +143,10 @@ class _WheelInputs:
     interpolated per wheel, as the roughness is.
     """
 
-    def __init__(self, rails: RailProfiles, line: Optional[TrackLine]):
+    def __init__(self, rails: RailProfiles, line: Optional[TrackLine],
+                 wheels: Optional[WheelContact] = None, origin_m: Optional[np.ndarray] = None):
         self.rails = rails
+        self.wheels, self.origin_m = wheels, origin_m     # origin_m (8,): x_w(0)
         self.rail_row = [RAILS.index(rail_of_wheel(w)) for w in range(8)]  # of rails.contact_m
         self.slope = np.gradient(rails.contact_m, rails.dx_m, axis=1)
         self.delta_n_per_m = None
@@ -155,6 +163,8 @@ class _WheelInputs:
         for w in range(8):
             r_half[:, w] = np.interp(x_w[:, w], rails.x_m, rails.contact_m[self.rail_row[w]])
             rd_half[:, w] = np.interp(x_w[:, w], rails.x_m, self.slope[self.rail_row[w]]) * v_mps
+        if self.wheels is not None:
+            self.wheels.add_to(x_w[:, 0] - self.origin_m[0], v_mps, r_half, rd_half)
         return r_half, rd_half
 
     def stiffness_delta(self, x_w: np.ndarray):
@@ -211,8 +221,14 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
     rails = _rails(scenario, vehicle, offsets, motion)
     line = None if scenario.track is None else TrackLine(
         scenario.track, scenario.track_variation, rails.x_m[0], rails.x_m[-1])
-    accel, force_min, lost, lost_at_m = _run_truth(scenario, vehicle, _WheelInputs(rails, line),
-                                                   motion, offsets, progress)
+    origin = scenario.start_chainage_m + offsets
+    wheels = None if scenario.wheels is None else make_wheels(
+        scenario.wheels, vehicle.contact.wheel_radius_m, scenario.profile_dx_m,
+        envelope=scenario.wheel_envelope, start_chainage_m=origin)
+    inputs = _WheelInputs(rails, line, None if wheels is None else WheelContact(
+        wheels, scenario.run_in_m), origin)
+    accel, force_min, lost, lost_at_m = _run_truth(scenario, vehicle, inputs, motion, offsets,
+                                                   progress)
     n_out = motion.n_out
     rng = np.random.default_rng(scenario.noise_seed)
     sensors = scenario.sensors
@@ -234,7 +250,8 @@ def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
         odom_speed_mps=v_odom * (1 + odo.scale_error), true_distance_m=d_odom,
         contact_force_min_n=force_min, contact_loss_fraction=float(lost.sum() / (8 * steps)),
         contact_loss_per_wheel=lost / steps, sensor_names=[s.name for s in vehicle.sensors],
-        contact_loss_intervals=_intervals(lost_at_m, gap_m=0.01), track_line=line)
+        contact_loss_intervals=_intervals(lost_at_m, gap_m=0.01), track_line=line,
+        wheels=wheels)
 
 
 def _intervals(positions_m: List[List[np.ndarray]],
