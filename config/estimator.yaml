@@ -27,3 +27,5 @@ scale_calibration: true         # calibrate the odometry scale from the wheelset
 calibration_window_m: 50.0
 stamp_tolerance_s: 0.0002       # sensor samples closer than this form one instant
 gap_reset_s: 0.1                # a gap in all sensors longer than this restarts the filter
+wheel_separation: true          # take what repeats every wheel revolution out of the rail
+wheel_warmup_m: 120.0           # held per wheel to learn its circumference (~41 revolutions)

@@ -51,6 +51,8 @@
     max_gap_m: 0.25
     scale_calibration: true       # odometry scale from the wheelset delays
     calibration_window_m: 50.0
+    wheel_separation: true        # each wheel's out-of-roundness out of the rail (issue #16)
+    wheel_warmup_m: 120.0         # held per wheel to learn it: the node's first bins come later
     output_frame_id: track
     # --- defect detector --------------------------------------------------------------------
     detector.weld_threshold_sigma: 5.2

@@ -90,7 +90,8 @@ def test_load_params_names_the_file_and_accepts_a_section(tmp_path):
 def test_every_parameter_carries_a_unit_or_is_a_choice():
     """Names carry units (the style rule); the exceptions are choices, flags and q_x."""
     unitless = {'model', 'track', 'filter', 'discretization', 'chainage_source',
-                'scale_calibration', 'q_x', 'calibration', 'other_rail_equalizer'}
+                'scale_calibration', 'q_x', 'calibration', 'other_rail_equalizer',
+                'wheel_separation'}
     units = ('_m', '_m2', '_s', '_hz', '_mps', '_mps2_sq')
     for field in fields(EstimatorParams):
         assert field.name in unitless or field.name.endswith(units), field.name

@@ -81,7 +81,10 @@ def test_bare_file_and_folder_without_metadata_give_the_same_bins(tmp_path, refe
 
 
 def test_recording_cut_by_a_power_failure_is_processed_up_to_the_cut(tmp_path):
-    params = replace(PARAMS, scale_calibration=False)    # one scale: the stretches compare
+    # One scale, and no wheel trackers, so that the stretches compare bin for bin: a tracker
+    # learns its first 120 m from what the recording holds, less in a cut one (each way
+    # right; test_wheel_separation.py checks the trackers' chunking and bounded memory).
+    params = replace(PARAMS, scale_calibration=False, wheel_separation=False)
     intact = _rewrite(tmp_path / 'intact')
     _, full_csv = _process(intact, tmp_path / 'out_full', params)
     cut = _rewrite(tmp_path / 'cut')

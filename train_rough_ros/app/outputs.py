@@ -16,6 +16,8 @@ from ..analysis.defects import DetectorParams, write_defects_csv
 from ..analysis.overview import ProfileOverview
 from ..analysis.plausibility import worst_band_excess_db
 from ..analysis.sections import write_sections_csv
+from ..analysis.wheels_csv import (wheel_name, worst_excess_db, write_wheel_flats_csv,
+                                   write_wheels_csv)
 from ..estimation.binning import bandpass_taps, Bins
 from ..estimation.params import EstimatorParams
 from ..io.csvio import ROUGHNESS_FIELDS, RoughnessCsvWriter, write_quality_csv
@@ -54,6 +56,10 @@ class RunOutputs:
         self._writer = ThreadPoolExecutor(max_workers=1)
         self._writes: List = []
         self._detecting: List = []
+        # (wheel, WheelEstimate, WheelCondition) per instrumented wheel (pipeline/wheel_watch).
+        self.wheels: List = []
+        self.nominal_circumference_m = float('nan')
+        self.withheld_at_flats = 0          # rail alerts that were a wheel flat's strikes
 
     @property
     def bands(self) -> np.ndarray:
@@ -130,8 +136,11 @@ class RunOutputs:
             raise UserError('no roughness could be estimated (is the train moving?)')
 
     def write_tables(self, out_dir: Path, summary: Dict) -> None:
-        """Write ``defects.csv``, ``sections.csv`` and ``quality.csv``."""
+        """Write ``defects.csv``, ``sections.csv``, ``quality.csv`` (and the wheels' files)."""
         write_defects_csv(out_dir / 'defects.csv', self.defects)
+        if self.wheels:
+            write_wheels_csv(out_dir / 'wheels.csv', self.wheels, self.nominal_circumference_m)
+            write_wheel_flats_csv(out_dir / 'wheel_flats.csv', self.wheels)
         write_quality_csv(out_dir / 'quality.csv', self.stretches)
         write_sections_csv(out_dir / 'sections.csv', list(self.consumers.sections.values()),
                            self.support, self.sleepers.rows, self._section_uncertainty())
@@ -161,6 +170,36 @@ class RunOutputs:
                                                       sorted(lengths.items())}}
         return {'quality': per_rail}
 
+    def screen_wheel_flats(self) -> None:
+        """Take out of the rail defects what lies at a found wheel flat's strikes."""
+        from ..pipeline.wheel_watch import at_flat_strike
+        kept = [d for d in self.defects if d.kind == 'void' or
+                not at_flat_strike(d.chainage_m, d.rail, self.wheels)]
+        self.withheld_at_flats = len(self.defects) - len(kept)
+        self.defects = kept
+
+    def wheel_summary(self) -> Dict:
+        """Return the ``wheels`` entry of ``summary.json``: each wheel in a few numbers."""
+        out = {}
+        for wheel, estimate, condition in self.wheels:
+            out[wheel_name(wheel)] = {
+                'detected': bool(estimate.detected),
+                'circumference_m': round(condition.circumference_m, 5),
+                'polygon_order': condition.polygon_order if condition.polygon_found else None,
+                'polygon_amplitude_m': condition.polygon_amplitude_m
+                if condition.polygon_found else None,
+                'flats': len(condition.flats),
+                'worst_band_above_limit_db': _rounded(worst_excess_db(condition))}
+        if self.wheels:
+            out['rail_alerts_at_flat_strikes'] = self.withheld_at_flats
+        return out
+
+    def wheel_warnings(self) -> List[str]:
+        """One line per wheel flat found (``summary.json: warnings``)."""
+        return [f'wheel flat on {wheel_name(wheel)}: {flat.depth_m * 1e3:.2f} mm deep, '
+                f'{flat.length_m * 1e3:.0f} mm long (wheel_flats.csv)'
+                for wheel, _, condition in self.wheels for flat in condition.flats]
+
     def section_summary(self) -> Dict:
         """Return the ``sections`` entry of ``summary.json``."""
         with np.errstate(invalid='ignore'):
@@ -181,3 +220,8 @@ class RunOutputs:
         sections_figure(sections, out_dir / 'sections.png')
         if any(np.isfinite(row.line_um) for row in self.sleepers.rows):
             support_figure(self.sleepers.rows, out_dir / 'support.png')
+
+
+def _rounded(value: float, digits: int = 2):
+    """Round for the summary; None where not a number."""
+    return round(value, digits) if np.isfinite(value) else None

@@ -148,6 +148,8 @@ def _complete(summary: Dict, outputs: RunOutputs, calibration, changes, check) -
     from ..pipeline.model_check import model_check_warnings
     summary['calibration'] = calibration or {'mode': 'off'}
     summary['sleepers'] = outputs.sleepers.summary()
+    summary['wheels'] = outputs.wheel_summary()
+    summary['warnings'] += outputs.wheel_warnings()
     if check is not None:
         summary['model_check'] = check
         summary['warnings'] += model_check_warnings(check, summary['track'])
@@ -238,6 +240,10 @@ def _refine(run, tmp: Path, params: EstimatorParams,
     for bins in run.estimator.refined(shortest_m):
         outputs.push(bins)
     outputs.close()
+    from ..pipeline.wheel_watch import wheel_conditions
+    outputs.wheels = wheel_conditions(run.estimator, shortest_m)
+    outputs.nominal_circumference_m = 2 * np.pi * run.estimator.vehicle.contact.wheel_radius_m
+    outputs.screen_wheel_flats()
     run.estimator.history.close()
     shutil.rmtree(tmp / '.history', ignore_errors=True)
     return outputs

@@ -11,6 +11,12 @@
    long wavelengths and what lies beyond ``2 v / fs`` at short ones. Its delay, half its
    length, is compensated exactly, and every output bin depends only on the raw bins within
    half a filter length, so chunked (live) and one-shot (offline) processing agree.
+
+Between 1 and 2, with ``circumference_m`` given, each wheel's bins pass its
+:class:`~.wheels.WheelProfileTracker`: what repeats every revolution of that wheel is its own
+out-of-roundness, not the rail's, and is taken out before the wheels are fused (issue #16).
+A tracker holds its first ``warmup_m``; a rail's bins are final only once every wheel's
+tracker has released them.
 """
 from dataclasses import dataclass, replace
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -19,6 +25,7 @@ import numpy as np
 
 from .dsp import fft_convolve, firwin_bandpass
 from . import quality
+from .wheels import WheelEstimate, WheelParams, WheelProfileTracker
 from ..model.vehicle import rail_of_wheel
 
 
@@ -282,18 +289,23 @@ class ChainageBinner:
     sits at ``x + offsets_m[w]``); ``advance`` returns, per rail, the bins that every wheel of
     the rail has passed (the trailing wheel decides), band-passed as soon as the filter's
     half length behind; ``flush`` ends the profile. The same binner serves the live pass and
-    the offline refinement, so both bin alike.
+    the offline refinement, so both bin alike. ``circumference_m`` (the vehicle file's
+    nominal; None: no separation) starts a wheel tracker per wheel (module docstring).
     """
 
     def __init__(self, wheels: Sequence[int], offsets_m: Dict[int, float],
                  weights: Dict[int, float], bin_m: float, origin_m: float, max_gap_m: float,
-                 taps: np.ndarray):
+                 taps: np.ndarray, circumference_m: Optional[float] = None,
+                 wheel_params: Optional[WheelParams] = None):
         self.wheels, self.offsets_m = list(wheels), offsets_m
         self.bin_m, self.origin_m = bin_m, origin_m
         self.rails = rails_of_wheels(self.wheels)
         self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
         self.fusers = {rail: RailFuser(ws, weights, bin_m, origin_m, taps)
                        for rail, ws in self.rails.items()}
+        self.trackers = {} if circumference_m is None else {
+            w: WheelProfileTracker(circumference_m, bin_m, origin_m, wheel_params)
+            for w in self.wheels}
 
     def add(self, x_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray,
             flags: Optional[np.ndarray] = None) -> None:
@@ -308,6 +320,8 @@ class ChainageBinner:
             wheel_flags = slow if flags is None else flags[:, i] | slow
             first, values, bin_flags = self.grids[w].add(
                 x_m + self.offsets_m[w], np.where(moving, r_m[:, i], np.nan), wheel_flags)
+            if w in self.trackers and len(values):
+                first, values, bin_flags = self.trackers[w].add(first, values, bin_flags)
             fuser.add(w, first, values, bin_flags)
 
     def advance(self, latest_x_m: float) -> Dict[str, Bins]:
@@ -316,6 +330,10 @@ class ChainageBinner:
         for rail, fuser in self.fusers.items():
             trailing = latest_x_m + min(self.offsets_m[w] for w in self.rails[rail])
             final_bin = int(np.floor((trailing - self.origin_m) / self.bin_m)) - 1
+            for w in self.rails[rail]:
+                released = self.trackers[w].released_up_to if w in self.trackers else None
+                if released is not None:        # a wheel's tracker holds what it has not released
+                    final_bin = min(final_bin, released)
             bins = fuser.advance(final_bin)
             if len(bins.chainage_m):
                 out[rail] = bins
@@ -324,6 +342,9 @@ class ChainageBinner:
     def flush(self) -> Dict[str, Bins]:
         """End of the data: every bin written is final; return what was still held."""
         out = {}
+        for w, tracker in self.trackers.items():
+            first, values, flags = tracker.flush()
+            self.fusers[rail_of_wheel(w)].add(w, first, values, flags)
         for rail, fuser in self.fusers.items():
             final = fuser.end if fuser.end is not None else 0
             bins = fuser.advance(final, flush=True)
@@ -332,9 +353,16 @@ class ChainageBinner:
         return out
 
     def break_gap(self) -> None:
-        """Do not interpolate any wheel across what comes next (a filter restart)."""
+        """Do not interpolate any wheel across what comes next (a filter restart).
+
+        The wheel trackers go on: a wheel's phase is its chainage, continuous across a gap.
+        """
         for grid in self.grids.values():
             grid.break_gap()
+
+    def wheel_estimates(self) -> Dict[int, WheelEstimate]:
+        """Each wheel's periodic part as learned so far (empty without separation)."""
+        return {w: tracker.estimate() for w, tracker in self.trackers.items()}
 
 
 def merge_bins(a: Dict[str, Bins], b: Dict[str, Bins]) -> Dict[str, Bins]:

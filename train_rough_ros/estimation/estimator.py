@@ -44,6 +44,7 @@ from .params import EstimatorParams
 from .preprocess import BiasRemover
 from .cache import cached
 from .binning import bandpass_taps, Bins, ChainageBinner, merge_bins, rails_of_wheels
+from .wheels import WheelEstimate, WheelParams
 from .contact import deflection_readout, flight_deflection_m
 from .leak import LeakEqualizer
 from .history import History
@@ -299,8 +300,21 @@ class RoughnessEstimator:
         self._set_model(switching.record.model)
 
     def _new_binner(self, taps: np.ndarray) -> ChainageBinner:
-        return ChainageBinner(self.inputs, self.offsets, self.weights, self.params.bin_m,
-                              self.origin_m, self.params.max_gap_m, taps)
+        """Make the binner; with ``wheel_separation``, each wheel's periodic part taken out."""
+        params = self.params
+        circumference_m = 2 * np.pi * self.vehicle.contact.wheel_radius_m \
+            if params.wheel_separation else None
+        self.wheel_binner = ChainageBinner(
+            self.inputs, self.offsets, self.weights, params.bin_m, self.origin_m,
+            params.max_gap_m, taps, circumference_m, WheelParams(warmup_m=params.wheel_warmup_m))
+        return self.wheel_binner
+
+    def wheel_estimates(self) -> Dict[int, WheelEstimate]:
+        """Each wheel's periodic part (input wheel index -> estimate) of the latest binning.
+
+        Live, the streamed binner's; offline, after :meth:`refined`, the refinement's.
+        """
+        return self.wheel_binner.wheel_estimates()
 
     # ------------------------------------------------------------------ inputs
     def push_odometry(self, t_s, distance_m, speed_mps) -> None:

@@ -51,6 +51,8 @@ class EstimatorParams:
     gap_reset_s: float = 0.1               # a gap in all sensors longer than this resets
     calibration: str = 'off'               # off, auto (self-calibrate), or a calibration file
     section_m: float = 100.0               # EN 15610 section length: sections.csv, live levels
+    wheel_separation: bool = True          # take each wheel's periodic out-of-roundness out
+    wheel_warmup_m: float = 120.0          # a wheel's bins held to learn its circumference
 
     def to_dict(self) -> dict:
         """Plain-data form (for summary.json)."""

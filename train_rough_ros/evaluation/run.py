@@ -5,7 +5,8 @@ Apart from the product path (``process`` estimates and writes; this reads what i
 ``OUT_DIR`` and ``truth/contact_roughness.csv`` and ``truth/defects.csv`` of the bag. It adds
 ``accuracy`` and ``defect_accuracy`` (and, with a ``truth/track.csv``, ``support_accuracy``:
 :mod:`.support_accuracy`; with ``quality.csv`` and ``truth/contact_loss.csv``,
-``quality_accuracy``: :mod:`.quality_accuracy`) to ``summary.json`` and, if asked, draws
+``quality_accuracy``: :mod:`.quality_accuracy`; with ``truth/wheels.csv``,
+``wheel_accuracy``: :mod:`.wheel_accuracy`) to ``summary.json`` and, if asked, draws
 ``roughness.png`` again with the truth beside the estimate. ``process`` runs it when the bag
 has a ``truth/``; ``train-rough evaluate OUT_DIR BAG_DIR`` runs it on its own.
 """
@@ -26,6 +27,7 @@ from .defect_accuracy import (defect_scores, format_void_scores, read_truth_defe
                               read_truth_voids)
 from .quality_accuracy import quality_accuracy, std_coverage
 from .support_accuracy import format_support_accuracy, support_accuracy
+from .wheel_accuracy import wheel_accuracy
 
 TRUTH_FILES = ('contact_roughness.csv', 'defects.csv')
 
@@ -92,6 +94,9 @@ def evaluate_outputs(out_dir, truth_dir, figure: bool = False) -> Dict:
     if support is not None:
         result['support_accuracy'] = support
     result.update(_honesty(out_dir, truth_dir, summary, grid, truth, known))
+    wheels = wheel_accuracy(out_dir, truth_dir, shortest)      # a bag with wheels in truth/
+    if wheels:
+        result['wheel_accuracy'] = wheels
     zones = summary.get('track_changes')
     if zones:
         # Where the track differs from the calibrated model (flagged): judged without it too.

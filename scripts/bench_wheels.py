@@ -1,0 +1,130 @@
+"""Benchmark of the wheel / rail separation (issue #16).
+
+Usage: python scripts/bench_wheels.py [--work /tmp/bench_wheels] [--only NAME[,NAME]]
+       [--doc docs/wheels_results.md]
+
+What it measures. Each scenario (the shipped files) is simulated once and cached under
+``--work/bags/NAME`` (again when the scenario file changes: ``scenario.sha1``), then
+processed twice with ``app.process.process_bag`` and the scenario's own vehicle file:
+``wheel_separation: false`` ("off") and the default ("on"). The scenarios: ``wheels`` and
+``wheels_fast`` (8 sensors, 20 and 30 m/s, polygons, order 18 on w2_left), their 4-sensor
+twins (the study's layout), ``wheel_flats`` (flats of 50 mm on w3_left and 35 mm on
+w4_right) and ``default`` (round wheels: nothing may change).
+
+How to read the table. "worst band": the largest 1/3-octave level error of the rails against
+the rail truth (defect zones bridged, ``summary.json: accuracy``); "welds", "squats": recall,
+"FA/km" false rail alerts per km (``defect_accuracy``); "C error": the largest circumference
+error of the instrumented wheels (%); "order 18": whether w2_left's polygon was found;
+"wheel bands": the largest wheel band error from 50 to 16 cm (dB); "flats": true flats
+found / missed / false; "RT": the offline realtime factor.
+"""
+import argparse
+import hashlib
+import json
+from pathlib import Path
+import sys
+
+from bench_common import (code_state, command_line, document_head, error_line,
+                          markdown_table, write_document)
+
+from train_rough_ros.app.process import process_bag
+from train_rough_ros.estimation.params import load_params
+from train_rough_ros.model.vehicle import load_vehicle
+from train_rough_ros.paths import config_path
+from train_rough_ros.sim.output import write_simulation
+from train_rough_ros.sim.scenario import load_scenario
+from train_rough_ros.sim.simulate import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / 'docs' / 'wheels_results.md'
+SCENARIOS = ('wheels', 'wheels_fast', 'wheels_4sensors', 'wheels_4sensors_fast', 'wheel_flats',
+             'default')
+NOTES = [
+    '## What it says, what is left', '',
+    '- Polygons and tread roughness: the rail within 1.5 dB at 20 m/s (2.5 dB without), welds',
+    '  4/4 (3/4 without) on 8 sensors; circumferences within 0.02 %; order 18 found on',
+    '  w2_left in every scenario. Round wheels (`default`): bands within 0.04 dB of "off".',
+    '- At 30 m/s the worst band is the short band edge (-1.8 dB without, -2.05 with): the',
+    '  separation takes ~0.2 dB more there; the false alarms at 30 m/s (3-5 per km, both',
+    '  ways) are not the wheels\' (they come with the wheel flights at speed): open.',
+    '- Wheel bands: within ~2 dB from 50 to 16 cm at 20 m/s; at 30 m/s up to 4.9 dB (fewer',
+    '  revolutions per metre of band, the band edge nearer). The longest wheel bands (orders',
+    '  1-3) hold the filter\'s drift and are not to be trusted.',
+    '- Flats on rigid track: the 50 mm flat throws its wheel (16 % of the time off the rail);',
+    '  found on the right wheel at the right place, depth 0.24 mm of 0.68 (the linear model',
+    '  does not hold in flight); rail alerts at its strikes withheld (40.8 -> 1.6 per km),',
+    '  which withholds a real weld lying 4 cm after a strike (welds 0.8). The 35 mm flat on',
+    '  w4_right is missed. Next: drop a flat wheel\'s bins at its strikes before the wheels',
+    '  are fused, so the other wheels give the rail there.',
+    '- Cost: ~2.6 us per bin and wheel; the offline realtime factor about halves.',
+]
+MID_BANDS = ('L_50cm_db', 'L_40cm_db', 'L_31.5cm_db', 'L_25cm_db', 'L_20cm_db', 'L_16cm_db')
+
+
+def _bag(name: str, work: Path) -> Path:
+    """Simulate ``name`` once into ``work/bags/name`` (again when its file changed)."""
+    source = config_path('scenarios', f'{name}.yaml')
+    digest = hashlib.sha1(source.read_bytes()).hexdigest()
+    bag = work / 'bags' / name
+    stamp = bag / 'scenario.sha1'
+    if not (stamp.is_file() and stamp.read_text() == digest):
+        write_simulation(simulate(load_scenario(name)), bag)
+        stamp.write_text(digest)
+    return bag
+
+
+def _row(name: str, mode: str, summary: dict) -> list:
+    acc, det = summary['accuracy'], summary['defect_accuracy']
+    worst = max(acc[r]['max_abs_level_error_db'] for r in acc)
+    cells = [name, mode, f'{worst:.2f}', f"{det.get('weld_recall', float('nan')):.2f}",
+             f"{det.get('squat_recall', float('nan')):.2f}",
+             f"{det.get('false_alarms_per_km', float('nan')):.2f}"]
+    wheels = summary.get('wheel_accuracy')
+    if not wheels:
+        return cells + ['-', '-', '-', '-', f"{summary.get('realtime_factor', 0):.0f}"]
+    per = wheels['wheels']
+    c_err = max(abs(w['circumference_error_pct']) for w in per.values())
+    w2 = per.get('w2_left', {})
+    mid = [abs(e) for w in per.values() for b, e in w['band_error_db'].items() if b in MID_BANDS]
+    found = sum(w['flats_found'] for w in per.values())
+    return cells + [f'{c_err:.3f}', 'yes' if w2.get('polygon_order') == 18 else 'no',
+                    f'{max(mid):.2f}' if mid else '-',
+                    f"{found}/{wheels['flats_missed']}/{wheels['false_flats']}",
+                    f"{summary.get('realtime_factor', 0):.0f}"]
+
+
+def main(argv=None) -> int:
+    """Simulate, process with and without the separation, write the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--work', type=Path, default=Path('/tmp/bench_wheels'))
+    parser.add_argument('--only', default='')
+    parser.add_argument('--doc', type=Path, default=DOC)
+    args = parser.parse_args(argv)
+    names = [n for n in args.only.split(',') if n] or list(SCENARIOS)
+    base = load_params(ROOT / 'config' / 'estimator.yaml')
+    rows = []
+    for name in names:
+        try:
+            bag = _bag(name, args.work)
+            vehicle = load_vehicle(load_scenario(name).vehicle_path())
+            for mode in ('off', 'on'):
+                params = base.__class__(**{**base.to_dict(), 'wheel_separation': mode == 'on'})
+                summary = process_bag(bag, vehicle, args.work / 'out' / f'{name}_{mode}', params,
+                                      figure=False)
+                rows.append(_row(name, mode, summary))
+                print(json.dumps(rows[-1]), file=sys.stderr)
+        except Exception as exc:        # a failing scenario is a row, the others go on
+            rows.append([name, 'error', error_line(exc, args.work)] + ['-'] * 8)
+    header = ['scenario', 'separation', 'worst band (dB)', 'welds', 'squats', 'FA/km',
+              'C error (%)', 'order 18', 'wheel bands 50-16 cm (dB)', 'flats ok/missed/false',
+              'RT']
+    text = document_head('Wheel / rail separation (issue #16)',
+                         command_line('bench_wheels.py', argv), code_state())
+    text += ['How to read it: see the docstring of `scripts/bench_wheels.py`.', '']
+    text += markdown_table(header, rows) + [''] + NOTES
+    write_document(args.doc, '\n'.join(text) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

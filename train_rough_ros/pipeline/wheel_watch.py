@@ -1,0 +1,102 @@
+"""Each wheel's condition from the estimator's wheel trackers, offline and live (issue #16).
+
+The binner's trackers (:mod:`~train_rough_ros.estimation.wheels`) take out of each wheel's
+estimate what repeats every revolution; :func:`wheel_conditions` turns what they learned into
+each wheel's spectrum, polygon and flats (:mod:`~train_rough_ros.analysis.wheel_condition`).
+Live, :class:`WheelWatch` looks again every ``period_m`` of travel and hands out each flat
+once, when it is first found: an alert of kind ``wheel_flat``, never a rail defect.
+"""
+from typing import List, Optional, Tuple
+
+import numpy as np
+
+from ..analysis.wheel_condition import FlatFound, WheelCondition, wheel_condition
+
+# Two flats of one wheel closer than this along the circumference are the same flat.
+SAME_FLAT_M = 0.05
+# A flat's strike throws the wheel: its estimate is off from just before the strike to where
+# the wheel has landed again: rail alerts at a 50 mm flat's strikes (20 m/s, rigid track, the
+# simulator's wheel_flats) lay 0 .. +0.72 m after it, its landing's dip +0.45 m after it.
+STRIKE_BEFORE_M, STRIKE_AFTER_M = 0.15, 0.75
+
+
+def wheel_conditions(estimator, shortest_m: float) -> List[Tuple[int, object, WheelCondition]]:
+    """``(wheel, WheelEstimate, WheelCondition)`` of every instrumented wheel, in wheel order.
+
+    ``shortest_m``: the estimate's shortest resolved wavelength (the band's short end).
+    Empty without ``wheel_separation``.
+    """
+    out = []
+    for wheel, estimate in sorted(estimator.wheel_estimates().items()):
+        condition = wheel_condition(estimate, shortest_m)
+        condition.flats = strikes_only(condition.flats, condition.circumference_m)
+        out.append((wheel, estimate, condition))
+    return out
+
+
+def strikes_only(flats: List[FlatFound], circumference_m: float) -> List[FlatFound]:
+    """Drop the dips that are a flat's landing: within ``STRIKE_AFTER_M`` after another dip.
+
+    A flat throws the wheel and it lands again a few decimetres on, every revolution: a
+    second periodic dip of the same wheel, not a second flat.
+    """
+    kept = []
+    for flat in flats:
+        landing = any(0.0 < (flat.chainage_m - other.chainage_m) % circumference_m
+                      <= STRIKE_AFTER_M for other in flats if other is not flat)
+        if not landing:
+            kept.append(flat)
+    return kept or flats[:1]
+
+
+def _circular_distance_m(a_m: float, b_m: float, circumference_m: float) -> float:
+    d = abs(a_m - b_m) % circumference_m
+    return min(d, circumference_m - d)
+
+
+class WheelWatch:
+    """Live: the wheels' conditions every ``period_m``; each flat reported once (module doc)."""
+
+    def __init__(self, estimator, shortest_m: float, period_m: float = 50.0):
+        self.estimator, self.shortest_m, self.period_m = estimator, shortest_m, period_m
+        self.conditions: List[Tuple[int, object, WheelCondition]] = []
+        self._next_m: Optional[float] = None
+        self._known: List[Tuple[int, FlatFound]] = []
+
+    def update(self, chainage_m: float) -> List[Tuple[int, FlatFound]]:
+        """Look again if ``period_m`` has passed since the last look; return new flats."""
+        if not np.isfinite(chainage_m):
+            return []
+        if self._next_m is None:
+            self._next_m = chainage_m + self.period_m
+        if chainage_m < self._next_m:
+            return []
+        self._next_m = chainage_m + self.period_m
+        self.conditions = wheel_conditions(self.estimator, self.shortest_m)
+        new = []
+        for wheel, _, condition in self.conditions:
+            for flat in condition.flats:
+                if not any(w == wheel and _circular_distance_m(
+                        f.chainage_m, flat.chainage_m, condition.circumference_m) < SAME_FLAT_M
+                        for w, f in self._known):
+                    self._known.append((wheel, flat))
+                    new.append((wheel, flat))
+        return new
+
+
+def at_flat_strike(chainage_m: float, rail: str, conditions) -> bool:
+    """Whether ``chainage_m`` on ``rail`` lies where a found flat of one of its wheels strikes.
+
+    A flat strikes every circumference from one of its strikes on; what a rail detector finds
+    there is the wheel's, not the rail's (``wheel_flats.csv`` has it).
+    """
+    from ..model.vehicle import rail_of_wheel
+    for wheel, _, condition in conditions:
+        if rail_of_wheel(wheel) != rail:
+            continue
+        c_m = condition.circumference_m
+        for flat in condition.flats:
+            after = (chainage_m - flat.chainage_m + STRIKE_BEFORE_M) % c_m - STRIKE_BEFORE_M
+            if -STRIKE_BEFORE_M <= after <= STRIKE_AFTER_M:
+                return True
+    return False
