@@ -19,7 +19,7 @@ PACKAGE = ROOT / 'train_rough_ros'
 TOP = 'train_rough_ros'
 # Outside libraries the core must not need: plotting, ROS, and heavy data stacks.
 THIRD_PARTY = ('matplotlib', 'rclpy', 'dask', 'pyarrow', 'duckdb')
-PRODUCT_SIDE = tuple(f'{TOP}.{name}' for name in ('sim', 'evaluation', 'app', 'ros'))
+PRODUCT_SIDE = tuple(f'{TOP}.{name}' for name in ('sim', 'evaluation', 'app', 'ros', 'fleet'))
 # Layer -> what its modules must not import (module name prefixes).
 FORBIDDEN = {
     'estimation': PRODUCT_SIDE + THIRD_PARTY + (f'{TOP}.pipeline', f'{TOP}.analysis'),

@@ -269,6 +269,42 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_batch(args) -> int:
+    """Process many bags on Dask into a condition store (:mod:`..fleet.batch`)."""
+    from pathlib import Path
+    from .progress import Progress
+    from ..fleet.batch import check_job, Job, print_outcome, read_list, run_batch
+    from ..fleet.store import Store
+    import time
+    defaults = Job(bag='', vehicle=args.vehicle, params=args.params, line=args.line)
+    jobs = [Job(**dict(vars(defaults), bag=b)) for b in args.bags]
+    if args.from_list:
+        jobs += read_list(args.from_list, defaults)
+    if not jobs:
+        raise UserError('batch: no bags (give BAG... or --from LIST)')
+    for number, job in enumerate(jobs, start=1):
+        check_job(job, args.from_list if job.bag not in args.bags else f'bag {number}')
+    start = time.perf_counter()
+    outcomes = run_batch(jobs, args.out, workers=args.workers, scheduler=args.scheduler,
+                         processes=not args.threads,
+                         progress=Progress('batch', enabled=not args.quiet),
+                         report=print_outcome)
+    count = {s: sum(o.status == s for o in outcomes) for s in ('ok', 'failed', 'skipped')}
+    print(f"batch: {count['ok']} stored, {count['failed']} failed, {count['skipped']} skipped "
+          f'in {time.perf_counter() - start:.1f} s; store {Path(args.out)} '
+          f'({Store(args.out).size_bytes() / 1e6:.2f} MB)')
+    return 1 if count['failed'] else 0
+
+
+def _cmd_query(args) -> int:
+    """Run SQL on a condition store with DuckDB (:mod:`..fleet.query`)."""
+    from ..fleet.query import format_csv, format_json, format_table, run_query
+    columns, rows = run_query(args.store, args.sql)
+    formatter = format_csv if args.csv else format_json if args.json else format_table
+    print(formatter(columns, rows))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of ``train-rough`` and its subcommands."""
     parser = argparse.ArgumentParser(
@@ -376,6 +412,39 @@ def build_parser() -> argparse.ArgumentParser:
                    help='e.g. /roughness_node/roughness/left /roughness_node/defects')
     p.add_argument('--duration', type=float, default=0.0, help='seconds (0: until Ctrl-C)')
     p.set_defaults(func=_cmd_record)
+
+    p = sub.add_parser('batch', help='process many bags in parallel (Dask) into a condition '
+                       'store (Parquet)')
+    p.add_argument('bags', nargs='*', metavar='BAG', help=BAG_HELP)
+    p.add_argument('--from', dest='from_list', metavar='LIST',
+                   help='bag list, CSV or YAML: bag, vehicle, params, line, direction, '
+                        'start_chainage_m per bag (docs/fleet.md)')
+    p.add_argument('--vehicle', default=str(default_vehicle_path()),
+                   help='vehicle YAML file of the bags the list does not give one for '
+                        '(default: the Manchester coach)')
+    p.add_argument('--params', help='estimator parameter YAML (default config/estimator.yaml)')
+    p.add_argument('--line', default='default',
+                   help='line (track) name the runs are stored under (default: default)')
+    p.add_argument('--out', required=True, help='the store folder (created or added to)')
+    p.add_argument('--workers', type=int, default=2,
+                   help='local Dask workers, one thread each (default 2)')
+    p.add_argument('--scheduler', metavar='ADDRESS',
+                   help='an existing Dask scheduler (tcp://host:8786) instead of a local '
+                        'cluster; the workers must see the same paths')
+    p.add_argument('--threads', action='store_true',
+                   help='local workers as threads of this process (quicker to start, for a '
+                        'few short bags)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=_cmd_batch)
+
+    p = sub.add_parser('query', help='SQL (DuckDB) on a condition store')
+    p.add_argument('store', help='the store folder of `train-rough batch`')
+    p.add_argument('sql', help='the query; views bins, sections, defects, quality, runs '
+                   '(wheels) (docs/fleet.md)')
+    form = p.add_mutually_exclusive_group()
+    form.add_argument('--csv', action='store_true', help='print CSV')
+    form.add_argument('--json', action='store_true', help='print JSON')
+    p.set_defaults(func=_cmd_query)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

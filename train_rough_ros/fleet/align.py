@@ -1,0 +1,217 @@
+"""Register each run's chainage to the line's reference run (issue #14, item 3).
+
+EN 13848-2 compares repeated runs after compensating the odometer's drift on short sections;
+here the runs' own roughness profiles give the correction. For each window of a run
+(:data:`WINDOW_M`, half overlapping) the window's valid bins of both rails are
+cross-correlated with the reference's over a search of +-:data:`MAX_SHIFT_M`; the peak,
+refined below the bin by a parabola through its three samples, is the window's offset.
+A straight line through the windows' offsets, ``offset(x) = offset_m + drift * (x - x0)``,
+is the run's start offset and odometry drift; the RMS of the windows about it is the
+residual misalignment.
+
+A run's *nominal* line chainage is its chainage as processed, ``x``, for a run in the
+increasing direction, and ``2 x0 - x`` (``x0`` its start chainage) in the decreasing one,
+where the run's left rail is the line's right. The aligned chainage of a bin is
+``nominal + offset_m + drift * (nominal - x0)``.
+"""
+from dataclasses import dataclass
+import os
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .store import PART_FILE, RUNS_SCHEMA, Store
+from ..errors import UserError
+
+WINDOW_M = 200.0
+MAX_SHIFT_M = 25.0
+GRID_M = 0.01                 # the bins' 1 cm
+MIN_PEAK = 0.3                # a window whose best normalized correlation is lower: not used
+RAIL_SWAP = {'left': 'right', 'right': 'left'}
+
+
+@dataclass
+class Alignment:
+    """One run's registration to the reference."""
+
+    offset_m: float                 # at the run's start chainage
+    drift: float                    # d(offset)/d(chainage): the odometry's scale left over
+    residual_m: float               # RMS of the windows' offsets about the line
+    windows: int                    # windows used
+    centres_m: np.ndarray           # nominal chainage of each window's centre
+    offsets_m: np.ndarray           # each window's offset
+
+
+def profiles(bins, direction: str = 'increasing', start_m: float = 0.0
+             ) -> Tuple[float, Dict[str, np.ndarray]]:
+    """Grid the rails' valid roughness uniformly in nominal line chainage (0 elsewhere).
+
+    ``bins``: a table or dict of columns chainage_m, rail, roughness_m, valid. Returns the
+    grid's first chainage and each line rail's profile.
+    """
+    x = np.asarray(bins['chainage_m'], float)
+    rail = np.asarray(bins['rail'], object)
+    r = np.asarray(bins['roughness_m'], float)
+    valid = np.asarray(bins['valid'], bool) & np.isfinite(r)
+    if direction == 'decreasing':
+        x = 2.0 * start_m - x
+        rail = np.array([RAIL_SWAP.get(v, v) for v in rail], object)
+    if not valid.any():
+        raise UserError('align: a run has no valid bins')
+    x0 = np.floor(x[valid].min() / GRID_M) * GRID_M
+    n = int(round((x[valid].max() - x0) / GRID_M)) + 1
+    out = {}
+    for name in ('left', 'right'):
+        keep = valid & (rail == name)
+        grid = np.zeros(n)
+        index = np.round((x[keep] - x0) / GRID_M).astype(int)
+        grid[index] = r[keep]
+        out[name] = grid
+    return x0, out
+
+
+def _peak(correlation: np.ndarray) -> Tuple[float, float]:
+    """Index of the maximum refined by a parabola through its neighbours, and its value."""
+    k = int(np.argmax(correlation))
+    if 0 < k < len(correlation) - 1:
+        a, b, c = correlation[k - 1:k + 2]
+        denominator = a - 2 * b + c
+        if denominator < 0:
+            return k + 0.5 * (a - c) / denominator, float(b)
+    return float(k), float(correlation[k])
+
+
+def window_offsets(reference, run, window_m: float = WINDOW_M,
+                   max_shift_m: float = MAX_SHIFT_M) -> List[Tuple[float, float, float]]:
+    """(centre_m, offset_m, peak) of each window of ``run`` against ``reference``.
+
+    Both are :func:`profiles` results; offset = reference chainage - run chainage.
+    """
+    from scipy.signal import fftconvolve
+    (ref0, ref), (run0, own) = reference, run
+    w, s = int(round(window_m / GRID_M)), int(round(max_shift_m / GRID_M))
+    length = min(len(own['left']), len(own['right']))
+    w = min(w, length)
+    found = []
+    # Half-overlapping windows from the first bin to the last (the last one ends there).
+    count = int(np.ceil((length - w) / max(w // 2, 1))) + 1
+    for start in np.unique(np.linspace(0, length - w, count).round().astype(int)):
+        # The reference's stretch the window may lie in, +-max_shift around it.
+        lo = int(round((run0 + start * GRID_M - ref0) / GRID_M)) - s
+        total, energy_run, energy_ref = 0.0, 0.0, 0.0
+        for rail in ('left', 'right'):
+            seg = own[rail][start:start + w]
+            ref_part = _slice(ref[rail], lo, w + 2 * s)
+            total = total + fftconvolve(ref_part, seg[::-1], mode='valid')
+            energy_run += float(seg @ seg)
+            energy_ref += float(ref_part @ ref_part) * w / len(ref_part)
+        if energy_run <= 0 or energy_ref <= 0:
+            continue
+        k, value = _peak(np.asarray(total) / np.sqrt(energy_run * energy_ref))
+        centre = run0 + (start + w / 2) * GRID_M
+        found.append((centre, (lo + k - start) * GRID_M + ref0 - run0, value))
+    return found
+
+
+def _slice(values: np.ndarray, start: int, n: int) -> np.ndarray:
+    """values[start:start + n], zeros where that is outside the array."""
+    out = np.zeros(n)
+    lo, hi = max(start, 0), min(start + n, len(values))
+    if hi > lo:
+        out[lo - start:hi - start] = values[lo:hi]
+    return out
+
+
+def _fit(reference, run, start_m: float, window_m: float, max_shift_m: float, drift: float):
+    """Windows of ``run`` stretched by ``1 + drift`` about ``start_m``: line fit, windows.
+
+    Returns (offset, drift, centres, offsets) in the run's unstretched chainage, or None.
+    """
+    run0, own = run
+    if drift:
+        # A window of a drifting run is stretched against the reference (0.5 % is 0.5 m
+        # over 100 m), which flattens its correlation peak: correlate it undone.
+        x = run0 + GRID_M * np.arange(len(own['left']))
+        seen = start_m + (x - start_m) / (1.0 + drift)      # where the stretched grid reads
+        own = {k: np.interp(seen, x, v) for k, v in own.items()}
+    windows = [w for w in window_offsets(reference, (run0, own), window_m, max_shift_m)
+               if w[2] >= MIN_PEAK]
+    if not windows:
+        return None
+    stretched, offsets = (np.array([w[i] for w in windows]) for i in (0, 1))
+    centres = start_m + (stretched - start_m) / (1.0 + drift)
+    offsets = offsets + (stretched - centres)
+    if len(windows) >= 2 and np.ptp(centres) > 0:
+        drift, offset = np.polyfit(centres - start_m, offsets, 1)
+    else:
+        drift, offset = 0.0, float(np.mean(offsets))
+    return float(offset), float(drift), centres, offsets
+
+
+def align(reference, run, start_m: float, window_m: float = WINDOW_M,
+          max_shift_m: float = MAX_SHIFT_M) -> Optional[Alignment]:
+    """Fit the offset and drift of ``run`` to ``reference`` (:func:`profiles`); None: no fit.
+
+    Twice: the second time with the run's windows stretched by the first fit's drift.
+    """
+    fit = _fit(reference, run, start_m, window_m, max_shift_m, 0.0)
+    if fit is not None and fit[1]:
+        fit = _fit(reference, run, start_m, window_m, max_shift_m, fit[1]) or fit
+    if fit is None:
+        return None
+    offset, drift, centres, offsets = fit
+    residual = offsets - (offset + drift * (centres - start_m))
+    return Alignment(offset, drift, float(np.sqrt(np.mean(residual ** 2))), len(centres),
+                     centres, offsets)
+
+
+ALIGN_COLUMNS = ('aligned_to', 'align_offset_m', 'align_drift', 'align_residual_m',
+                 'align_windows')
+
+
+def align_line(store_path, line: str, reference: Optional[str] = None,
+               window_m: float = WINDOW_M, max_shift_m: float = MAX_SHIFT_M) -> Dict:
+    """Align every ok run of ``line`` to ``reference`` (default the first by date, run id).
+
+    Writes the result into each run's ``runs`` row (:data:`ALIGN_COLUMNS`; a run that
+    could not be aligned gets nulls but ``aligned_to``) and returns run id -> Alignment.
+    """
+    import pyarrow.parquet as pq
+    store = Store(store_path)
+    runs = sorted((r for r in store.runs() if r['line'] == line and r['status'] == 'ok'),
+                  key=lambda r: (r['date'] is None, r['date'], r['run_id']))
+    if not runs:
+        raise UserError(f'align: no run of line {line!r} stored with status ok')
+    reference = reference or runs[0]['run_id']
+    by_id = {r['run_id']: r for r in runs}
+    if reference not in by_id:
+        raise UserError(f'align: reference {reference!r} is not an ok run of line {line!r}')
+
+    def load(run):
+        bins = pq.read_table(store.partition('bins', line, run['run_id']) / PART_FILE)
+        return profiles(bins.to_pydict(), run['direction'] or 'increasing',
+                        run['start_chainage_m'] or 0.0)
+    ref = load(by_id[reference])
+    results = {}
+    for run in runs:
+        result = align(ref, load(run), run['start_chainage_m'] or 0.0, window_m, max_shift_m)
+        results[run['run_id']] = result
+        _write_alignment(store, run, reference, result)
+    return results
+
+
+def _write_alignment(store: Store, run: Dict, reference: str,
+                     result: Optional[Alignment]) -> None:
+    """Replace the run's ``runs`` file by one with the alignment columns (atomic rename)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    values = {k: run.get(k) for k in RUNS_SCHEMA.names}
+    values.update(aligned_to=reference)
+    if result is not None:
+        values.update(align_offset_m=result.offset_m, align_drift=result.drift,
+                      align_residual_m=result.residual_m, align_windows=result.windows)
+    path = store.partition('runs', run['line'], run['run_id']) / PART_FILE
+    tmp = path.with_name(PART_FILE + '.tmp')
+    pq.write_table(pa.Table.from_pylist([values], schema=RUNS_SCHEMA), tmp,
+                   compression='zstd')
+    os.replace(tmp, path)
