@@ -1,5 +1,6 @@
 """roughness_node over real DDS, in separate processes; the launch file; bad parameters."""
 import ast
+from dataclasses import replace
 import os
 import subprocess
 import sys
@@ -48,8 +49,11 @@ def _dds_run(tmp_path):
     # Default parameters (scale calibration on) and the sensor's delay, as a node is told it:
     # the bag's sensor description gives it to process and live_bins, not to a node.
     # The detector's look-ahead off: its default 48 m delay is longer than this 120 m bag
-    # leaves after the start-up (tested in test_alerts); off, the delay is 12 m.
-    node = _node(domain, '-p', 'sensor_delay_s:=0.001039447', '-p', 'detector.lead_m:=0.0')
+    # leaves after the start-up (tested in test_alerts); off, the delay is 12 m. The wheel
+    # trackers off too: they hold a wheel's first 120 m, all of this bag (the live path with
+    # them: test_wheels_end_to_end.py).
+    node = _node(domain, '-p', 'sensor_delay_s:=0.001039447', '-p', 'detector.lead_m:=0.0',
+                 '-p', 'wheel_separation:=false')
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     rclpy.init()
     probe = rclpy.create_node('probe')
@@ -90,7 +94,7 @@ def _dds_run(tmp_path):
         probe.destroy_node()
         rclpy.shutdown()
     vehicle = load_vehicle(ROOT / 'config' / 'vehicles' / 'manchester_coach.yaml')
-    params = load_params(ROOT / 'config' / 'estimator.yaml')
+    params = replace(load_params(ROOT / 'config' / 'estimator.yaml'), wheel_separation=False)
     summary = process_bag(BAG, vehicle, tmp_path / 'out', params, figure=False)
     offline = np.genfromtxt(tmp_path / 'out' / 'roughness.csv', delimiter=',', skip_header=1)
     node_yaml = yaml.safe_load((ROOT / 'config' / 'node.yaml').read_text())

@@ -33,6 +33,7 @@ def processed(tmp_path_factory):
         out[separation] = (process_bag(root / 'bag', vehicle, root / f'out_{separation}',
                                        EstimatorParams(wheel_separation=separation),
                                        figure=False), root / f'out_{separation}')
+    out['bag'] = root / 'bag'
     return out
 
 
@@ -67,3 +68,19 @@ def test_each_wheels_circumference_and_the_polygon_are_found(processed):
 def test_without_separation_there_is_no_wheel_output(processed):
     summary, out_dir = processed[False]
     assert not (out_dir / 'wheels.csv').exists() and summary['wheels'] == {}
+
+
+def test_the_live_path_finds_the_same_wheels(processed):
+    """The node's pipeline (in process, no DDS): the same circumference and polygon."""
+    from train_rough_ros.io.mcap_stream import BagStream
+    from train_rough_ros.pipeline.offline import live_bins
+    vehicle = load_vehicle(load_scenario('wheels').vehicle_path())
+    live = live_bins(BagStream(processed['bag']), vehicle, EstimatorParams(), 1000.0, 20.0)
+    conditions = {w: (e, c) for w, e, c in live['wheels']}
+    assert len(conditions) == 8 and all(e.detected for e, _ in conditions.values())
+    rows = {int(r['wheel']): r for r in read_wheels_csv(processed[True][1] / 'wheels.csv')}
+    for wheel, (_, condition) in conditions.items():
+        assert condition.circumference_m == pytest.approx(rows[wheel]['circumference_m'],
+                                                          rel=2e-4)
+    assert conditions[2][1].polygon_order == 18 and conditions[2][1].polygon_found
+    assert live['wheel_flats'] == []

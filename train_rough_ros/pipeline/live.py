@@ -36,6 +36,7 @@ from .live_calibration import AutoCalibration, AutoSettings, calibration_file_mo
 from .support import SupportStage
 from .track_watch import TrackWatch
 from .uncertainty_stage import UncertaintyStage
+from .wheel_watch import at_flat_strike, WheelWatch
 
 LATENCY_WINDOW = 1000          # latencies kept for the percentiles in /diagnostics
 
@@ -122,6 +123,8 @@ class LiveEstimator:
             sorted(self.estimator.rails), self.params.bin_m, self.estimator.shortest_m,
             self.estimator.linear_model, load_track(self.params.track), keep=False, hold=False,
             section_m=self.params.section_m)
+        # Each wheel's condition every 50 m; its flats once each, never as rail defects.
+        self.wheels = WheelWatch(self.estimator, self.estimator.shortest_m)
 
     @property
     def levels(self) -> Dict[str, LevelMonitor]:
@@ -162,7 +165,7 @@ class LiveEstimator:
         ``quality``: the stretches ``(from_m, to_m, rail, reason)`` where the estimate does
         not hold, completed by these bins (:mod:`~train_rough_ros.estimation.quality`).
         """
-        out = {'bins': {}, 'defects': [], 'sections': [], 'quality': []}
+        out = {'bins': {}, 'defects': [], 'sections': [], 'quality': [], 'wheel_flats': []}
         taken = self.front.take(flush)
         if taken.time_jump:
             self._start()
@@ -196,6 +199,7 @@ class LiveEstimator:
             out['defects'] += defects
             out['sections'] += sections
         out['defects'] = self.support.screen(out['defects'])    # + voids, - welds within them
+        out['wheel_flats'], out['defects'] = self._wheels(bins, out['defects'])
         out['quality'] = self.consumers.take_stretches(final=flush)
         self.health.defects += len(out['defects'])
         if any(len(b.chainage_m) for b in bins.values()) and len(taken.t_s):
@@ -206,6 +210,14 @@ class LiveEstimator:
                 self.health.latencies_s.append(self.clock() - np.nanmax(arrived))
                 del self.health.latencies_s[:-LATENCY_WINDOW]
         return out
+
+    def _wheels(self, bins: Dict[str, Bins], defects: List) -> Tuple[List, List]:
+        """Return the new wheel flats (``(wheel, FlatFound)``) and the rail defects not at them."""
+        ends = [float(b.chainage_m[-1]) for b in bins.values() if len(b.chainage_m)]
+        flats = self.wheels.update(max(ends)) if ends else []
+        kept = [d for d in defects if d.kind == 'void' or
+                not at_flat_strike(d.chainage_m, d.rail, self.wheels.conditions)]
+        return flats, kept
 
     def _speed_at(self, chainage_m: np.ndarray) -> np.ndarray:
         """Return the odometry's speed at the bins' chainage (the last ``SPEED_TRACK_M``)."""

@@ -188,8 +188,9 @@ def live_bins(stream, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
               max_speed_mps: float, detector=None) -> Dict:
     """Run the node's pipeline on the file's batches: what the node would publish.
 
-    Returns ``{'bins': {rail: Bins}, 'defects': [...]}``, everything the
-    :class:`~train_rough_ros.pipeline.live.LiveEstimator` hands out, flushed at the end.
+    Returns ``{'bins': {rail: Bins}, 'defects': [...], 'wheel_flats': [...], 'wheels':
+    [...]}``, everything the :class:`~train_rough_ros.pipeline.live.LiveEstimator` hands
+    out, flushed at the end (``wheels``: its wheels' conditions at the last look).
     """
     from .live import LiveEstimator
     from .sensor_defaults import for_recording
@@ -198,7 +199,7 @@ def live_bins(stream, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
     live = LiveEstimator(vehicle, params, fs_hz, max_speed_mps=max_speed_mps,
                          detector=detector)
     topics = [imu_topic(s.name) for s in vehicle.sensors]
-    bins, defects = {}, []
+    bins, defects, flats = {}, [], []
     for batch in stream.batches():
         for i, block in sensor_blocks(batch, topics):
             live.add_imu_batch(i, block.stamp_ns, block.accel_z_mps2,
@@ -207,5 +208,7 @@ def live_bins(stream, vehicle: Vehicle, params: EstimatorParams, fs_hz: float,
             live.add_odometry(batch.odom.stamp_ns, batch.odom.distance_m, batch.odom.speed_mps)
         out = live.process()
         bins, defects = merge_bins(bins, out['bins']), defects + out['defects']
+        flats += out['wheel_flats']
     out = live.process(flush=True)
-    return {'bins': merge_bins(bins, out['bins']), 'defects': defects + out['defects']}
+    return {'bins': merge_bins(bins, out['bins']), 'defects': defects + out['defects'],
+            'wheel_flats': flats + out['wheel_flats'], 'wheels': live.wheels.conditions}

@@ -105,3 +105,37 @@ def defect_array(stamp, defect, level: int) -> DiagnosticArray:
         what += f', {defect.significance:.1f} x its background ({defect.threshold:.1f} alerts)'
     array.status = [status(f'defect/{defect.rail}', level, what, values)]
     return array
+
+
+def wheel_flat_array(stamp, wheel_name: str, rail: str, flat, level: int) -> DiagnosticArray:
+    """Build a wheel flat's alert: one status ``defect/wheel/<wheel>``, kind ``wheel_flat``.
+
+    A wheel's defect, not the rail's: ``chainage_m`` one of its strikes (then every
+    circumference), as ``wheel_flats.csv`` has it.
+    """
+    array = DiagnosticArray()
+    array.header.stamp = stamp
+    values = {'kind': 'wheel_flat', 'wheel': wheel_name, 'rail': rail,
+              'chainage_m': flat.chainage_m, 'position_m': flat.position_m,
+              'depth_m': flat.depth_m, 'length_m': flat.length_m, 'impact_m': flat.impact_m,
+              'significance': flat.significance}
+    what = (f'wheel_flat on {wheel_name}: {flat.depth_m * 1e3:.2f} mm deep, '
+            f'{flat.length_m * 1e3:.0f} mm long, striking at {flat.chainage_m:.2f} m')
+    array.status = [status(f'defect/wheel/{wheel_name}', level, what, values)]
+    return array
+
+
+def wheel_status(name: str, level: int, estimate, condition) -> DiagnosticStatus:
+    """One wheel's condition (``/diagnostics``): circumference, polygon, flats, worst band."""
+    excess = condition.band_levels_db - condition.limit_db
+    excess = excess[condition.resolved & np.isfinite(excess)]
+    values = {'detected': bool(estimate.detected), 'circumference (m)': condition.circumference_m,
+              'revolutions': float(estimate.revolutions),
+              'polygon order': condition.polygon_order if condition.polygon_found else 'none',
+              'polygon amplitude (m)': condition.polygon_amplitude_m
+              if condition.polygon_found else 0.0,
+              'flats': len(condition.flats),
+              'worst band above ISO 3095 (dB)': float(excess.max()) if len(excess) else 'n/a'}
+    message = (f'{len(condition.flats)} flat(s)' if condition.flats else
+               f'polygon order {condition.polygon_order}' if condition.polygon_found else 'OK')
+    return status(name, level, message, values)

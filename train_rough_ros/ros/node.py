@@ -315,6 +315,7 @@ class RoughnessNode:
         if out['quality']:
             self.pub_quality.publish(quality_array(now.to_msg(), out['quality'],
                                                    DiagnosticStatus.WARN))
+        self._publish_wheel_flats(out['wheel_flats'], now)
         for defect in out['defects']:
             level = DiagnosticStatus.ERROR if defect.severe else DiagnosticStatus.WARN
             self.pub_defects.publish(defect_array(now.to_msg(), defect, level))
@@ -339,7 +340,7 @@ class RoughnessNode:
         array.header.stamp = self.node.get_clock().now().to_msg()
         array.status = (self._input_statuses(rates) + [self._odometry_status(odom_rate, silent),
                         self._filter_status(stopped, implausible), self._calibration_status(),
-                        self._support_status()])
+                        self._support_status()] + self._wheel_statuses())
         self.pub_diag.publish(array)
         self._log_events(silent, stopped, implausible)
         for line in self.live.calibration_events():
@@ -403,6 +404,30 @@ class RoughnessNode:
         ok, message, values = self.live.calibration_status()
         return status(f'{NODE_NAME}: calibration',
                       DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message, values)
+
+    def _publish_wheel_flats(self, flats, now) -> None:
+        """Each wheel flat once, on ``~/defects`` (kind ``wheel_flat``) and in the log."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import wheel_flat_array
+        from ..analysis.wheels_csv import wheel_name
+        from ..model.vehicle import rail_of_wheel
+        for wheel, flat in flats:
+            name = wheel_name(wheel)
+            self.pub_defects.publish(wheel_flat_array(now.to_msg(), name, rail_of_wheel(wheel),
+                                                      flat, DiagnosticStatus.ERROR))
+            self.node.get_logger().warning(
+                f'wheel flat on {name}: {flat.depth_m * 1e3:.2f} mm deep, '
+                f'{flat.length_m * 1e3:.0f} mm long')
+
+    def _wheel_statuses(self) -> list:
+        """One ``/diagnostics`` status per instrumented wheel (empty until the first look)."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from .conversions import wheel_status
+        from ..analysis.wheels_csv import wheel_name
+        return [wheel_status(f'{NODE_NAME}: wheel {wheel_name(wheel)}',
+                             DiagnosticStatus.WARN if condition.flats else DiagnosticStatus.OK,
+                             estimate, condition)
+                for wheel, estimate, condition in self.live.wheels.conditions]
 
     def _support_status(self):
         """Report the track's support: sleeper spacing and line per rail, voids found."""
