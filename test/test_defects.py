@@ -76,8 +76,9 @@ def test_at_30_mps_on_rigid_track_the_wheels_fly(processed):
     On rigid track the random roughness alone lifts the wheels off the rail about 20 times per
     km and rail at 30 m/s (truth/contact_loss.csv), where the filter's linear contact does not
     hold; the squats give the same landing forces as those lifts. Measured: welds 4/4, the one
-    squat longer than 2 v/fs missed (flown over), 2 false alarms per km. The test checks that
-    both shortfalls lie where the wheels left the rail, so any other cause fails it.
+    squat longer than 2 v/fs missed (flown over), no false alarm (2 per km, both a flight's
+    short rise, before those were taken for flights). The test checks that the shortfalls lie
+    where the wheels left the rail, so any other cause fails it.
     """
     summary, out, bag = processed('fast_rigid_track')
     scores = summary['defect_accuracy']
@@ -93,6 +94,34 @@ def test_at_30_mps_on_rigid_track_the_wheels_fly(processed):
     missed = [m for m in scores['missed'] if m['kind'] == 'squat'
               and m['length_m'] > scores['min_squat_length_m']]
     assert all(_near_contact_loss(bag, m['chainage_m'], m['rail'], 0.1) for m in missed), missed
+
+
+def test_a_short_rise_is_a_flight_not_a_weld():
+    """A rise shorter than a weld is a wheel's flight: no alert, or its squat's (DetectorParams).
+
+    Pairs of lifts 0.19 m apart (the wheels' bounce at 30 m/s on rigid track) give rises on
+    the shortest weld template; one follows a squat too shallow for the squat path alone.
+    """
+    rng = np.random.default_rng(5)
+    taps = bandpass_taps(0.01, 3.0, 0.0938)                  # the band at 30 m/s
+    x = 0.01 * np.arange(30000)
+    raw = np.cumsum(rng.normal(0, 1.5e-6, len(x))) + rng.normal(0, 2e-6, len(x))
+
+    def lift(c, h):
+        return h * np.exp(-0.5 * ((x - c) / 0.04) ** 2)
+    for c, h in ((100.0, 25e-6), (150.0, 37.5e-6), (200.0, 50e-6)):
+        raw += lift(c, h) + lift(c + 0.19, 0.7 * h)
+    raw += TrueDefect(250.0, 'left', 'squat', 0.05e-3, 0.05).shape_m(x) + lift(250.11, 50e-6)
+    x, r = x[:28000], apply_bandpass(raw, taps)[:28000]     # no band-pass edge at the end
+    before = detect(x, r, 'left', taps, DetectorParams(weld_min_rise_length_m=0.0))
+    assert [(round(d.chainage_m), d.kind, d.peak, d.length_m) for d in before] == \
+        [(200, 'weld', True, 0.2), (250, 'weld', True, 0.2)]
+    after = detect(x, r, 'left', taps)
+    assert [(d.kind, d.peak) for d in after] == [('squat', False)]
+    squat = after[0]
+    assert abs(squat.chainage_m - 250.0) <= 0.1
+    # Below the squat threshold on its own: the flight it caused confirms it.
+    assert 0.8 * squat.threshold <= squat.significance < squat.threshold
 
 
 def test_weld_separability_is_the_ideal_detectors_snr():
@@ -274,6 +303,8 @@ def test_detector_settings_from_a_parameter_file():
                                              'squat_max_length_m (0.1 m): the squat path'),
         ({'min_background_m': 40.0}, 'P.yaml: detector.min_background_m: must be <= '
                                      'background_m (30 m), got 40'),
+        ({'weld_min_rise_length_m': -0.1}, 'P.yaml: detector.weld_min_rise_length_m: must be '
+                                           'within 0..10, got -0.1'),
         ([1, 2], 'P.yaml: detector: expected a mapping'),
     ]
     for data, message in cases:

@@ -269,3 +269,99 @@ def test_memory_is_bounded_on_a_long_feed():
         sizes.append(len(tracker.buf) + tracker.profile.revs.size)
     assert max(sizes[-50:]) <= max(sizes[10:20]) + 4096 and len(tracker.buf) < 12_000
     assert abs(tracker.estimate().circumference_m / CIRCUMFERENCES_M[0] - 1) < 2e-5
+
+
+def test_the_compiled_kernels_are_the_numpy_reference():
+    """The tracker's numba loops give what the numpy forms they replace give (float noise)."""
+    from train_rough_ros.estimation import wheels
+    rng = np.random.default_rng(21)
+    seg = np.cumsum(rng.normal(0.0, 1e-6, 900)) + rng.normal(0.0, 1e-6, 900)
+    seg[400:420] = np.nan
+    u = 300.3 + np.arange(290) * 0.9987
+    period = 289.2
+    d = wheels.drift_removed(seg, period)
+    taps, w = wheels._lanczos_weights(u)
+    np.testing.assert_allclose(
+        wheels._resample_revolution(seg, u, period, wheels.MIN_VALID_FRACTION),
+        np.sum(d[taps] * w, axis=1), rtol=0, atol=1e-18)
+    V = rng.normal(0.0, 1e-6, (64, 290))
+    V[3, 10:40] = np.nan
+    V[7, 100] = 1e-4                                   # an outlier
+    profile = wheels._Profile(290, 64, 5.0, 3, 8)
+    used, mean, frac = profile._robust(V)
+    finite = np.isfinite(V)
+    med = wheels._column_median(V, finite)
+    resid = np.abs(np.where(finite, V, 0.0) - med[None, :])
+    out = finite & (resid > 5.0 * 1.4826 * np.median(resid[finite]))
+    grown = out.copy()
+    for s in range(1, 4):
+        grown |= np.roll(out, s, axis=1) | np.roll(out, -s, axis=1)
+    np.testing.assert_array_equal(used, finite & ~grown)
+    assert not used[7, 97:104].any()
+    cnt = used.sum(axis=0)
+    np.testing.assert_allclose(mean, np.where(used, V, 0.0).sum(axis=0) / cnt, rtol=1e-14)
+    np.testing.assert_allclose(frac, used.mean(axis=1), rtol=0, atol=0)
+    for n in (1, 2, 63, 64):
+        x = rng.normal(size=n)
+        assert wheels._median(x) == np.median(x)
+
+
+def flat_wheel(n_bins=30_000, seed=31):
+    """One wheel with a 50 mm flat (and tread roughness) over the rail: its raw input."""
+    rng = np.random.default_rng(seed)
+    wheel = wheel_spectrum(CIRCUMFERENCES_M[1], rng, flat=(FLAT_AT_M, FLAT_LENGTH_M))
+    _, raw, _ = scenario(seed + 1, [wheel], n_bins=n_bins)
+    return raw[0]
+
+
+def test_a_flat_wheel_leaves_its_strikes_out_when_told():
+    from train_rough_ros.estimation.wheel_flats import MASK_AFTER_M, STRIKE_BEFORE_M
+    y = flat_wheel()
+
+    def run(chunk, mask):
+        tracker = WheelProfileTracker(NOMINAL_M, BIN_M, 0.0, mask_strikes=mask)
+        parts = [tracker.add(a, y[a:a + chunk]) for a in range(0, len(y), chunk)]
+        parts.append(tracker.flush())
+        return (tracker, np.concatenate([p[1] for p in parts]),
+                np.concatenate([p[2] for p in parts]))
+    plain, out, flags = run(1000, False)
+    masked, out_m, flags_m = run(1000, True)
+    _, out_b, flags_b = run(37, True)
+    np.testing.assert_array_equal(flags_m, flags_b)                  # chunk invariant
+    np.testing.assert_allclose(out_m, out_b, rtol=0, atol=1e-15)
+    assert not flags.any() and np.isfinite(out).all()
+    flats = masked.estimate().flats
+    assert len(flats) == 1 and flats[0].masked_from_m == 0.0        # found at the warm-up
+    c_m = masked.estimate().circumference_m
+    after = (BIN_M * np.arange(len(y)) - flats[0].chainage_m + STRIKE_BEFORE_M) % c_m \
+        - STRIKE_BEFORE_M
+    left_out = after <= MASK_AFTER_M
+    np.testing.assert_array_equal(np.isnan(out_m), left_out)
+    assert (flags_m[left_out] == quality.WHEEL_FLIGHT).all() and not flags_m[~left_out].any()
+    assert masked.estimate().masked_bins == left_out.sum()
+    np.testing.assert_array_equal(out_m[~left_out], out[~left_out])  # still learned from
+    assert abs(flats[0].chainage_m - plain.estimate().flats[0].chainage_m) < 1e-9
+
+
+def test_a_flat_that_throws_the_wheel_is_found_by_its_flights():
+    """The dip too shallow to see, but the wheel thrown at the same phase every revolution."""
+    from train_rough_ros.estimation.wheel_flats import FLIGHT_SEARCH_M, FlatParams
+    rng = np.random.default_rng(41)
+    c_m = CIRCUMFERENCES_M[2]
+    wheel = wheel_spectrum(c_m, rng, polygons=[(18, 40e-6, 0.3)])
+    _, raw, _ = scenario(42, [wheel], n_bins=40_000)
+    x = BIN_M * np.arange(40_000)
+    after = (x - 1.5) % c_m
+    revolution = np.floor((x - 1.5) / c_m).astype(int)
+    thrown = (after > 0.08) & (after < 0.14) & (revolution % 2 == 0)   # every other one
+    flags = np.where(thrown, quality.WHEEL_FLIGHT, 0).astype(np.uint8)
+    tracker = track(raw[0], flags=flags)[0]
+    flats = tracker.estimate().flats
+    assert len(flats) == 1 and flats[0].found_by == 'flights'
+    # half the revolutions; per 1 cm phase point less (the circumference's error smears it)
+    assert FlatParams().flight_fraction <= flats[0].flight_fraction <= 0.55
+    before = (1.58 - flats[0].chainage_m) % c_m                # placed before its flights
+    assert before <= FLIGHT_SEARCH_M + 0.01
+    # the same wheel thrown at random phases: no flat
+    random_flags = np.where(rng.random(40_000) < 0.02, quality.WHEEL_FLIGHT, 0).astype(np.uint8)
+    assert track(raw[0], flags=random_flags)[0].estimate().flats == []

@@ -45,6 +45,13 @@ same scores. Every defect below
 (:mod:`train_rough_ros.estimation.voids`) and hands out in the same :class:`Defect`, with the
 sleepers counted in ``sleepers`` (0 for the other kinds).
 
+A rise the weld path fits shorter than ``weld_min_rise_length_m`` is a wheel's flight, not a
+weld: the estimate reads a wheel lifting off the rail as the rail rising (30 m/s on rigid
+track: every false alarm of ``wheels_fast``, ``wheels_4sensors_fast``, ``fast_rigid_track``
+and ``study_layout_fast``, 13 over 6 km of rail). It is reported only as the squat whose
+impact threw the wheel, where the squat path holds a dip of ``RISE_SQUAT_FRACTION`` of its
+threshold just before it; a squat the wheels fly over without such a dip is not found.
+
 :func:`detector_params_from_dict` validates settings from a parameter file (``detector:``);
 :func:`read_defects_csv` reads ``defects.csv`` back. Scoring against a simulator's truth is
 :mod:`train_rough_ros.evaluation`'s.
@@ -88,6 +95,13 @@ class DetectorParams:
     # excite the short templates too (30 m/s: a 0.4 mm weld was reported as a 0.8 mm squat;
     # real squats measured at most 0.18 mm on the long templates).
     weld_over_squat_depth_m: float = 0.25e-3
+    # A rise the weld path fits shorter than this is no alert (0: every rise is one). At
+    # 30 m/s on rigid track the wheels leave the rail 0.5 % of the time (wheels_fast), in
+    # trains of flights ~0.2 m apart, and the estimate reads a wheel lifting off as the rail
+    # rising: every false alarm of wheels_fast and wheels_4sensors_fast (9 over 4 runs) was
+    # such a rise on the shortest weld template (0.2 m), z 5.6-8.4, falling to <= 0.77 of it
+    # at 0.3 m; no counted weld of the benches was a rise shorter than 0.65 m.
+    weld_min_rise_length_m: float = 0.25
 
 
 @dataclass
@@ -118,6 +132,13 @@ _SLOPE = np.array([0.5, 0.0, -0.5])      # central difference (per bin)
 SQUAT_BACK_M = 0.2         # a squat is placed up to this far before the bin that decides it
 WELD_REACH_M = 0.5         # a weld-deep dip is looked for this far either side of a squat
 BRIDGE_HALF_WIDTH_M = 1.0  # a defect's zone (bridged in the spectra): max(this, its length)
+# A short rise (a wheel's flight) after a dip this near the squat threshold is that squat's.
+# Measured, squat-path z of the deepest dip in the SQUAT_BACK_M before each short rise: true
+# squats 12.2-13.4 of 15 (wheel_flats, a 1 mm squat on a rail a flat hammers; the 0.6 mm one
+# of study_layout_fast at 30 m/s); the flights of the random roughness at 30 m/s on rigid
+# track (wheels_fast, wheels_4sensors_fast, fast_rigid_track, study_layout_fast) <= 9.7, a
+# flat's strikes <= 10.9 (alerts there are withheld by the pipeline anyway).
+RISE_SQUAT_FRACTION = 0.75
 
 
 def _template(length: float, bin_m: float, taps: np.ndarray, slope: bool) -> np.ndarray:
@@ -499,8 +520,31 @@ class DefectDetector:
         amplitude = float(self.weld.a(k, i))
         if abs(amplitude) < p.min_depth_m:
             return None
+        if amplitude < 0 and self.weld.lengths[k] < p.weld_min_rise_length_m:
+            return self._squat_before_rise(i)     # a wheel's flight, not a weld
         return self._make(i, 'weld', amplitude, self.weld.lengths[k], float(z_all.max()),
                           p.weld_threshold_sigma)
+
+    def _squat_before_rise(self, i: int) -> Optional[Defect]:
+        """Return the squat whose impact threw the wheel into the short rise at ``i``, or None.
+
+        A rise shorter than ``weld_min_rise_length_m`` is a wheel's flight (DetectorParams).
+        Where the squat path holds a dip of at least ``RISE_SQUAT_FRACTION`` of its threshold
+        in the ``SQUAT_BACK_M`` before the rise, the flight is that squat's, which is then
+        reported as a squat (its significance may lie below the squat threshold: the flight
+        confirms it); else the flight's own (random roughness at speed), and no alert.
+        """
+        back = int(round(SQUAT_BACK_M / self.bin_m))
+        first = max(self.offset, self.squat.offset, i - back)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            dips = self.squat.amplitude[:, first - self.squat.offset:i + 1 - self.squat.offset] \
+                / self.squat.sigma(first, i + 1)          # signed: positive for a dip
+        known = self.squat.known[first - self.squat.offset:i + 1 - self.squat.offset]
+        dips = np.where(np.isfinite(dips) & known, dips, 0.0).max(axis=0)
+        j = int(np.argmax(dips))
+        if dips[j] < RISE_SQUAT_FRACTION * self.params.squat_threshold_sigma:
+            return None
+        return self._squat(first + j)
 
     def _deep_long_dip(self, i: int, short_depth_m: float) -> Optional[int]:
         """Bin of a weld-deep dip on the long templates within 0.5 m of ``i``, or None."""
@@ -658,7 +702,7 @@ _RANGES = {
     'squat_max_length_m': (0.0, 10.0, True), 'weld_min_length_m': (0.0, 10.0, True),
     'severe_depth_m': (0.0, 0.01, True), 'block_m': (0.0, 1000.0, True),
     'weld_over_squat_depth_m': (0.0, 0.01, True), 'lead_m': (0.0, 10000.0, False),
-    'change_ratio': (1.0, 100.0, True),
+    'change_ratio': (1.0, 100.0, True), 'weld_min_rise_length_m': (0.0, 10.0, False),
 }
 
 

@@ -13,20 +13,9 @@ circumference ``C``, wavelength ``C / k``, sinusoid amplitude ``a_k`` with noise
   to the orders' amplitudes (the continuum itself rises to the low orders, so the largest
   amplitude is order 1 or 2 on any wheel); its amplitude and prominence (``polygon_found``:
   a prominence of ``line_factor`` or more).
-- **Flats.** A fresh flat of chord ``L`` on radius ``R = C / 2 pi`` is met, by the
-  contact, as the dip ``-d (1 - 2 |u| / L)^2`` (``|u| < L / 2``, ``d = L^2 / 8 R``: the wheel
-  pivots on the flat's corners; :mod:`train_rough_ros.sim.wheels`). The estimate sees it
-  band-limited: the shrunk profile's harmonics up to ``C / shortest_m``, without those longer
-  than ``flat_longest_m`` (0.2 m: the tread roughness is the flat's noise and lies mostly
-  at long wavelengths, a flat's dip mostly at short ones: a 3 cm flat stands 25-32 robust
-  standard deviations out with it, 6-8 with 1 m) and without polygon lines (prominence
-  above ``line_factor``: a flat's spectrum is smooth). A
-  flat is the profile's deepest dip where it exceeds both ``min_depth_m`` and
-  ``k_sigma`` robust standard deviations of the rest of the profile (the false rate on
-  profiles without a flat is measured in ``test/test_wheel_separation.py`` and the report).
-  Its impact size is the dip's depth in that profile; its depth ``d`` solves
-  ``D = rho(sqrt(8 R d)) d``, ``rho(L)`` the same processing's depth ratio for a flat of
-  chord ``L`` (computed, not fitted); its length is ``sqrt(8 R d)``.
+- **Flats.** :mod:`train_rough_ros.estimation.wheel_flats` (the wheel's tracker finds them
+  as it runs and leaves their strikes out of the rail's fusion): the tracker's, where the
+  estimate has them (``estimate.flats``), else the profile's dips found here.
 """
 from dataclasses import dataclass, field
 from typing import List, Optional
@@ -34,23 +23,11 @@ from typing import List, Optional
 import numpy as np
 
 from .spectra import R0_M, band_edges_m, iso3095_level_db, third_octave_centres_m
+from ..estimation.wheel_flats import (Flat, FlatParams, harmonic_power_m2, prominences,
+                                      strikes_only)
+from ..estimation.wheel_flats import find_flats as _profile_flats
 
-FINE = 8                     # profile points per harmonic-grid point for the dip search
-CONTINUUM_ORDERS = 3         # the continuum is fitted over 3x the polygon orders
-FLAT_EXCLUDE_M = 0.10        # the dip's neighbourhood left out of the noise estimate
-MAX_FLATS = 3
-
-
-@dataclass(frozen=True)
-class FlatFound:
-    """A flat: where along the circumference, its depth, length and impact size (m)."""
-
-    position_m: float            # from the profile's phase 0 along the circumference
-    chainage_m: float            # a chainage where it strikes (then every circumference)
-    depth_m: float
-    length_m: float
-    impact_m: float              # the dip's depth in the band-limited profile
-    significance: float          # impact over the robust standard deviation of the rest
+FlatFound = Flat        # the name this module gave a flat before the finder moved
 
 
 @dataclass
@@ -88,13 +65,6 @@ class ConditionParams:
     k_sigma: float = 6.0
 
 
-def harmonic_power_m2(estimate) -> np.ndarray:
-    """Noise-corrected variance of each harmonic's sinusoid (m^2), 0 at least."""
-    a = np.nan_to_num(estimate.harmonic_amplitude_m)
-    s = np.nan_to_num(estimate.harmonic_std_m, nan=np.inf, posinf=np.inf)
-    return np.where(np.isfinite(s), np.maximum(a ** 2 - s ** 2, 0.0) / 2.0, 0.0)
-
-
 def band_levels(estimate, shortest_m: float, longest_m: Optional[float] = None):
     """(centres, levels dB, noise dB, resolved) of the wheel's 1/3-octave spectrum."""
     c = estimate.circumference_m
@@ -123,39 +93,6 @@ def order_amplitudes_m(estimate, max_order: int = 20) -> np.ndarray:
     return np.concatenate([[0.0], amp[1:]])
 
 
-def continuum_m(amplitude_m: np.ndarray, std_m: np.ndarray, max_order: int) -> np.ndarray:
-    """Return the tread roughness's continuum under orders ``0..max_order``: a power law.
-
-    ``log a_k = alpha + beta log k`` fitted over orders ``1..CONTINUUM_ORDERS max_order``
-    (``a_k`` at least its noise), refitted without the points more than 3 dB above (the
-    lines); at least the noise, per order.
-    """
-    top = min(len(amplitude_m) - 1, CONTINUUM_ORDERS * max_order)
-    k = np.arange(1, top + 1)
-    std = np.nan_to_num(std_m[1:top + 1], nan=0.0, posinf=0.0)
-    a = np.log(np.maximum(np.maximum(amplitude_m[1:top + 1], std), 1e-15))
-    use = np.ones(len(k), bool)
-    for _ in range(4):
-        beta, alpha = np.polyfit(np.log(k[use]), a[use], 1)
-        resid = a - (alpha + beta * np.log(k))
-        use = resid < np.log(np.sqrt(2.0))
-        if use.sum() < 3:
-            break
-    fit = np.exp(alpha + beta * np.log(np.arange(max_order + 1).clip(1)))
-    std_all = np.nan_to_num(std_m[:max_order + 1], nan=0.0, posinf=0.0)
-    return np.maximum(fit, std_all)
-
-
-def prominences(estimate, max_order: int) -> np.ndarray:
-    """Each order's noise-corrected amplitude over the continuum (:func:`continuum_m`)."""
-    amp = np.sqrt(2.0 * harmonic_power_m2(estimate))
-    top = min(max_order, len(amp) - 1)
-    cont = continuum_m(amp, estimate.harmonic_std_m, top)
-    out = amp[:top + 1] / np.maximum(cont, 1e-15)
-    out[0] = 0.0
-    return out
-
-
 def dominant_polygon(estimate, max_order: int = 20):
     """(order, amplitude m, prominence): the order ``1..max_order`` standing out most.
 
@@ -171,92 +108,16 @@ def dominant_polygon(estimate, max_order: int = 20):
     return order, float(amp[order]), float(prom[order])
 
 
-def _flat_mask(estimate, shortest_m: float, params: ConditionParams) -> np.ndarray:
-    """Harmonics kept for the flat search (module docstring)."""
-    c = estimate.circumference_m
-    k = np.arange(len(estimate.harmonic_amplitude_m))
-    keep = (k >= c / params.flat_longest_m) & (k <= c / shortest_m)
-    prom = prominences(estimate, params.max_order)
-    keep[:len(prom)] &= ~(prom > params.line_factor)
-    return keep
+def find_flats(estimate, shortest_m: float, params: ConditionParams) -> List[Flat]:
+    """Find the flats of a wheel's profile by its dips, landings dropped, deepest first."""
+    flats = _profile_flats(estimate, shortest_m, _flat_params(params))
+    return strikes_only(flats, estimate.circumference_m) if flats else flats
 
 
-def _band_limited(spectrum: np.ndarray, keep: np.ndarray, n_fine: int) -> np.ndarray:
-    """Periodic profile from the kept harmonics (``spectrum`` as rfft / n) on n_fine points."""
-    spec = np.zeros(n_fine // 2 + 1, complex)
-    m = min(len(spectrum), len(spec), len(keep))
-    spec[:m] = np.where(keep[:m], spectrum[:m], 0.0)
-    return np.fft.irfft(spec, n_fine) * n_fine
-
-
-def flat_seen_m(depth_m: float, at_phase: float, circumference_m: float, keep: np.ndarray,
-                n_fine: int) -> np.ndarray:
-    """Return a fresh flat of depth ``d`` at ``at_phase`` as the flat search sees it."""
-    radius = circumference_m / (2 * np.pi)
-    length_m = np.sqrt(8 * radius * depth_m)
-    u_m = ((np.arange(n_fine) / n_fine - at_phase + 0.5) % 1.0 - 0.5) * circumference_m
-    shape = np.where(np.abs(u_m) < length_m / 2,
-                     -depth_m * (1 - 2 * np.abs(u_m) / length_m) ** 2, 0.0)
-    return _band_limited(np.fft.rfft(shape) / n_fine, keep, n_fine)
-
-
-def flat_depth_ratio(length_m: float, circumference_m: float, keep: np.ndarray,
-                     n_fine: int) -> float:
-    """``rho(L)``: the dip of a flat of chord ``L`` after the flat search's filter, over d."""
-    depth = length_m ** 2 / (8 * circumference_m / (2 * np.pi))
-    return float(-flat_seen_m(depth, 0.0, circumference_m, keep, n_fine).min() / depth)
-
-
-def _dip(profile: np.ndarray, free: np.ndarray, c_m: float, params: ConditionParams):
-    """(index, impact, sigma) of the deepest dip among ``free``, or None if not a flat."""
-    n_fine = len(profile)
-    i = int(np.argmin(np.where(free, profile, np.inf)))
-    phase = np.arange(n_fine) / n_fine
-    dist = np.abs((phase - phase[i] + 0.5) % 1.0 - 0.5) * c_m
-    rest = free & (dist > FLAT_EXCLUDE_M)
-    if rest.sum() < n_fine // 4:
-        return None
-    med = np.median(profile[rest])
-    sigma = 1.4826 * np.median(np.abs(profile[rest] - med))
-    impact = float(med - profile[i])
-    if impact < params.min_depth_m or impact < params.k_sigma * sigma:
-        return None
-    return i, impact, float(sigma)
-
-
-def find_flats(estimate, shortest_m: float, params: ConditionParams) -> List[FlatFound]:
-    """Find the flats of a wheel's profile (module docstring), deepest first.
-
-    Each flat found is taken out of the profile (its band-limited shape at the depth found)
-    before the next is sought: the band limit rings around a deep flat.
-    """
-    c = estimate.circumference_m
-    n_fine = len(estimate.profile_m) * FINE
-    keep = _flat_mask(estimate, shortest_m, params)
-    profile = _band_limited(np.fft.rfft(estimate.profile_m) / len(estimate.profile_m), keep,
-                            n_fine)
-    radius = c / (2 * np.pi)
-    free = np.ones(n_fine, bool)
-    flats = []
-    for _ in range(MAX_FLATS):
-        dip = _dip(profile, free, c, params)
-        if dip is None:
-            break
-        i, impact, sigma = dip
-        depth = impact
-        for _ in range(8):          # fixed point of D = rho(sqrt(8 R d)) d
-            rho = flat_depth_ratio(np.sqrt(8 * radius * depth), c, keep, n_fine)
-            depth = impact / max(rho, 1e-3)
-        at = i / n_fine
-        flats.append(FlatFound(position_m=float(at * c),
-                               chainage_m=float(estimate.phase_origin_m + at * c),
-                               depth_m=float(depth),
-                               length_m=float(np.sqrt(8 * radius * depth)),
-                               impact_m=impact, significance=impact / max(sigma, 1e-30)))
-        profile = profile - flat_seen_m(depth, at, c, keep, n_fine)
-        free &= np.abs((np.arange(n_fine) / n_fine - at + 0.5) % 1.0 - 0.5) * c > \
-            FLAT_EXCLUDE_M
-    return flats
+def _flat_params(params: ConditionParams) -> FlatParams:
+    return FlatParams(max_order=params.max_order, line_factor=params.line_factor,
+                      flat_longest_m=params.flat_longest_m, min_depth_m=params.min_depth_m,
+                      k_sigma=params.k_sigma)
 
 
 def wheel_condition(estimate, shortest_m: float, longest_m: Optional[float] = None,
@@ -272,4 +133,10 @@ def wheel_condition(estimate, shortest_m: float, longest_m: Optional[float] = No
         resolved=resolved, polygon_order=order, polygon_amplitude_m=amplitude,
         polygon_prominence=prominence, polygon_found=bool(prominence >= params.line_factor),
         order_amplitudes_m=order_amplitudes_m(estimate, params.max_order),
-        flats=find_flats(estimate, shortest_m, params))
+        flats=_flats(estimate, shortest_m, params))
+
+
+def _flats(estimate, shortest_m: float, params: ConditionParams) -> List[Flat]:
+    """Return the tracker's flats where the estimate carries them, else the profile's dips."""
+    found = getattr(estimate, 'flats', None)
+    return list(found) if found is not None else find_flats(estimate, shortest_m, params)

@@ -16,7 +16,9 @@ Between 1 and 2, with ``circumference_m`` given, each wheel's bins pass its
 :class:`~.wheels.WheelProfileTracker`: what repeats every revolution of that wheel is its own
 out-of-roundness, not the rail's, and is taken out before the wheels are fused (issue #16).
 A tracker holds its first ``warmup_m``; a rail's bins are final only once every wheel's
-tracker has released them.
+tracker has released them. Once a wheel's tracker has found a flat, that wheel's bins at the
+flat's strikes go to the fuser NaN (the rail there is its other wheels'), where the rail has
+another instrumented wheel.
 """
 from dataclasses import dataclass, replace
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -303,8 +305,11 @@ class ChainageBinner:
         self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
         self.fusers = {rail: RailFuser(ws, weights, bin_m, origin_m, taps)
                        for rail, ws in self.rails.items()}
+        # A wheel's bins at its flats' strikes are left out only where the rail has another
+        # wheel to give the rail there (estimation/wheel_flats.py).
         self.trackers = {} if circumference_m is None else {
-            w: WheelProfileTracker(circumference_m, bin_m, origin_m, wheel_params)
+            w: WheelProfileTracker(circumference_m, bin_m, origin_m, wheel_params,
+                                   mask_strikes=len(self.rails[rail_of_wheel(w)]) > 1)
             for w in self.wheels}
 
     def add(self, x_m: np.ndarray, r_m: np.ndarray, moving: np.ndarray,

@@ -149,6 +149,7 @@ class _Switching:
     record: ModelSwitch
     filter: object
     drift_zi: np.ndarray
+    flight_zi: Optional[np.ndarray] = None     # the new filter's deflection high-pass state
 
 
 def _middle(record: ModelSwitch) -> int:
@@ -287,7 +288,8 @@ class RoughnessEstimator:
         fade_n = int(round(SWITCH_FADE_S * self.fs_hz))
         record = ModelSwitch(model, self._index, self._index + warm, self._index + warm + fade_n)
         self.switches.append(record)
-        self._switch = _Switching(record, self._new_filter(model), np.zeros_like(self._drift_zi))
+        self._switch = _Switching(record, self._new_filter(model), np.zeros_like(self._drift_zi),
+                                  np.zeros_like(self._flight_zi))
         if not fade:
             record.abrupt = True
             self._adopt()
@@ -297,16 +299,20 @@ class RoughnessEstimator:
         """Drop the old filter: the new one (and its high-pass state) carries on alone."""
         switching, self._switch = self._switch, None
         self.filter, self._drift_zi = switching.filter, switching.drift_zi
+        if switching.flight_zi is not None:
+            self._flight_zi = switching.flight_zi
         self._set_model(switching.record.model)
 
-    def _new_binner(self, taps: np.ndarray) -> ChainageBinner:
+    def _new_binner(self, taps: np.ndarray, shortest_m: Optional[float] = None) -> ChainageBinner:
         """Make the binner; with ``wheel_separation``, each wheel's periodic part taken out."""
         params = self.params
         circumference_m = 2 * np.pi * self.vehicle.contact.wheel_radius_m \
             if params.wheel_separation else None
         self.wheel_binner = ChainageBinner(
             self.inputs, self.offsets, self.weights, params.bin_m, self.origin_m,
-            params.max_gap_m, taps, circumference_m, WheelParams(warmup_m=params.wheel_warmup_m))
+            params.max_gap_m, taps, circumference_m,
+            WheelParams(warmup_m=params.wheel_warmup_m,
+                        flat_shortest_m=shortest_m or self.shortest_m))
         return self.wheel_binner
 
     def wheel_estimates(self) -> Dict[int, WheelEstimate]:
@@ -368,6 +374,7 @@ class RoughnessEstimator:
         self._index += len(y)
         if self._switch is not None:
             r, unknown = self._blend(t_s, y, r, unknown, index)
+            flight = self._switch_flight(flight, index)
         if self._lag_n:
             # The smoother's rows are the samples lag_n earlier: their stamps wait in a
             # queue (NaN: the start's padding, no sample behind it).
@@ -461,6 +468,21 @@ class RoughnessEstimator:
             unknown = ~np.isfinite(raw)
         r, drift_zi = sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0), drift_zi)
         return r, unknown, drift_zi
+
+    def _switch_flight(self, flight_old, index):
+        """Flight flags during a switch: the new model's from the fade's middle sample on.
+
+        Per sample, not per call: which filter's contact force counts must not depend on how
+        the data were chunked (the old one's is adopted only at a call's end).
+        """
+        switching = self._switch
+        deflection = getattr(switching.filter, 'last_readout', None)
+        if deflection is None or flight_old is None:
+            return flight_old
+        dynamic, switching.flight_zi = sosfilt(self._drift_sos, deflection, switching.flight_zi)
+        flight_new = dynamic < switching.record.model.flight_deflection_m[None, :]
+        new = (index >= _middle(switching.record))[:, None]
+        return np.where(new, flight_new, flight_old)
 
     def _blend(self, t_s, y, r_old, unknown_old, index):
         """Run the new model's filter too; fade the roughness to it (module docstring)."""
@@ -620,7 +642,7 @@ class RoughnessEstimator:
             raise RuntimeError('refined() needs a History')
         taps = self.taps if shortest_m is None else bandpass_taps(
             self.params.bin_m, self.params.longest_wavelength_m, shortest_m)
-        binner = self._new_binner(taps)
+        binner = self._new_binner(taps, shortest_m)
         odometry = self.history.odometry()
         for t, r, flags, restart in self.history.blocks():
             if restart:

@@ -41,12 +41,15 @@ filter at the circumference of Carrigan & Talbot 2023 is its fixed-gain form). O
 NaN bins and flagged bins are not learned from but get the profile subtracted; flags pass
 through. Memory is bounded: the window's revolutions and about one circumference of bins.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import List, Optional, Tuple
 
 import numpy as np
 
 from . import quality
+from .wheel_flats import (MASK_AFTER_M, STRIKE_AFTER_M, STRIKE_BEFORE_M, SAME_FLAT_M, Flat,
+                          FlatParams, circular_distance_m, wheel_flats)
+from ..jit import njit
 
 LANCZOS_A = 4                 # Lanczos kernel half-width (taps each side)
 OVERSAMPLE = 8                # profile table points per phase point
@@ -58,6 +61,7 @@ SLOPE_MIN_SNR = 9.0           # |P_k|^2 / var_k of a harmonic used in the phase 
 SEARCH_LONGEST_M = 1.0
 SLOPE_SIGNIFICANCE = 3.0      # a slope applied when this many standard errors off zero
 GAUSS_NEWTON_STEPS = 6
+MAX_TRACKED_FLATS = 6         # flats kept per wheel (memory bounded whatever the data)
 MAX_HOLD_FACTOR = 3.0         # the warm-up ends at this many warmup_m held, learnable or not
 
 
@@ -73,6 +77,9 @@ class WheelParams:
     ``shortest_m``: the harmonics used in the circumference search (None: 3 bins).
     ``refit_every``: revolutions between refits of the profile (4: a quarter of the cost of
     refitting every revolution, 0.7 of the offline pass's time on 8 wheels before).
+    ``flat_every``: revolutions between looks for flats (:mod:`.wheel_flats`; 32, 92 m: a
+    look costs about three refits); ``flat_shortest_m`` the shortest wavelength the flat search
+    uses (None: 4 bins, the estimate's short end at 20 m/s and 1 kHz; give the estimate's).
     """
 
     warmup_m: float = 120.0
@@ -86,6 +93,9 @@ class WheelParams:
     refine_every: int = 8
     refit_every: int = 4
     detection_z: float = 8.0
+    flat_every: int = 32
+    flat_shortest_m: Optional[float] = None
+    flats: FlatParams = FlatParams()
 
 
 @dataclass
@@ -97,7 +107,8 @@ class WheelEstimate:
     ``phase_origin_m + m C / n_phase`` (+ any whole number of revolutions);
     ``revolutions`` used (effective count); per harmonic ``k = 0..n_phase // 2`` the
     amplitude of its sinusoid ``2 |P_k|`` (unshrunk), the noise on it ``2 sqrt(var_k)``
-    and the gain applied.
+    and the gain applied. ``flats`` the flats found so far (:mod:`.wheel_flats`),
+    ``masked_bins`` the bins left out of the rail's fusion at their strikes.
     """
 
     circumference_m: float
@@ -109,6 +120,8 @@ class WheelEstimate:
     harmonic_std_m: np.ndarray
     gain: np.ndarray
     detected: bool
+    flats: List[Flat] = field(default_factory=list)
+    masked_bins: int = 0
 
 
 def _lanczos_weights(u: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -118,6 +131,169 @@ def _lanczos_weights(u: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     x = u[:, None] - taps
     w = np.sinc(x) * np.sinc(x / LANCZOS_A)
     return taps, w / w.sum(axis=1, keepdims=True)
+
+
+@njit(cache=True, nogil=True)
+def _sinc(x):
+    if x == 0.0:
+        return 1.0
+    y = np.pi * x
+    return np.sin(y) / y
+
+
+@njit(cache=True, nogil=True)
+def _resample_revolution(seg, u, period_bins, min_valid):
+    """Lanczos resampling at ``u`` (bins of ``seg``, increasing) of ``seg`` minus its drift.
+
+    The same as ``sum(drift_removed(seg, period_bins)[taps] * w)`` with
+    :func:`_lanczos_weights`' taps and weights, the drift computed only for the bins a tap
+    reads and the kernel's sines from two per point (``sin(pi (f + n)) = (-1)^n sin(pi f)``,
+    the angle sum for ``x / a``): a revolution learned cost 0.3 of the tracker in numpy.
+    """
+    n = len(seg)
+    cs_y = np.zeros(n + 1)
+    cs_v = np.zeros(n + 1)
+    for i in range(n):
+        ok = np.isfinite(seg[i])
+        cs_y[i + 1] = cs_y[i] + (seg[i] if ok else 0.0)
+        cs_v[i + 1] = cs_v[i] + (1.0 if ok else 0.0)
+    first = int(np.floor(u[0])) - (LANCZOS_A - 1)
+    last = int(np.floor(u[len(u) - 1])) + LANCZOS_A
+    d = np.empty(last - first + 1)
+    for i in range(first, last + 1):
+        centre = i + 0.5
+        lo = centre - 0.5 * period_bins
+        hi = centre + 0.5 * period_bins
+        d[i - first] = np.nan
+        if lo >= 0 and hi <= n and np.isfinite(seg[i]):
+            s_v = _interp_unit(hi, cs_v) - _interp_unit(lo, cs_v)
+            if s_v >= min_valid * period_bins:
+                d[i - first] = seg[i] - (_interp_unit(hi, cs_y) - _interp_unit(lo, cs_y)) / s_v
+    taps = 2 * LANCZOS_A
+    sin_b = np.empty(taps)
+    cos_b = np.empty(taps)
+    sign = np.empty(taps)
+    for t in range(taps):
+        b = np.pi * (LANCZOS_A - 1 - t) / LANCZOS_A
+        sin_b[t], cos_b[t] = np.sin(b), np.cos(b)
+        sign[t] = 1.0 if (LANCZOS_A - 1 - t) % 2 == 0 else -1.0
+    out = np.empty(len(u))
+    for m in range(len(u)):
+        floor_u = np.floor(u[m])
+        f = u[m] - floor_u
+        base = int(floor_u) - (LANCZOS_A - 1)
+        sin_f = np.sin(np.pi * f)
+        a = np.pi * f / LANCZOS_A
+        sin_a, cos_a = np.sin(a), np.cos(a)
+        acc = 0.0
+        wsum = 0.0
+        for t in range(taps):
+            x = f + (LANCZOS_A - 1 - t)          # u - tap
+            if x == 0.0:
+                w = 1.0
+            else:
+                w = (sign[t] * sin_f) * (sin_a * cos_b[t] + cos_a * sin_b[t]) \
+                    / (np.pi * x * np.pi * x / LANCZOS_A)
+            wsum += w
+            acc += d[base + t - first] * w
+        out[m] = acc / wsum
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _residuals(V, ordered):
+    """``|V - med|`` per column (NaN where ``V`` is) and its finite values, in one pass.
+
+    ``ordered`` (columns, rows): each column of ``V`` sorted, NaNs last; ``med`` the median
+    of its finite values (0 where none), as :func:`_column_median`.
+    """
+    rows, cols = V.shape
+    med = np.zeros(cols)
+    for c in range(cols):
+        cnt = rows
+        while cnt > 0 and not np.isfinite(ordered[c, cnt - 1]):
+            cnt -= 1
+        if cnt > 0:
+            med[c] = 0.5 * (ordered[c, (cnt - 1) // 2] + ordered[c, cnt // 2])
+    resid = np.empty((rows, cols))
+    pool = np.empty(rows * cols)
+    k = 0
+    for r in range(rows):
+        for c in range(cols):
+            v = V[r, c]
+            if np.isfinite(v):
+                e = abs(v - med[c])
+                resid[r, c] = e
+                pool[k] = e
+                k += 1
+            else:
+                resid[r, c] = np.nan
+    return resid, pool[:k]
+
+
+@njit(cache=True, nogil=True)
+def _robust_mean(V, resid, limit, dilate):
+    """Return the values to learn from, each column's mean of them, each row's share used.
+
+    Used: finite and not within ``dilate`` points (circularly) of a residual above ``limit``
+    (``_Profile._used``; a NaN residual is not above).
+    """
+    rows, cols = V.shape
+    use = np.isfinite(V)
+    for r in range(rows):
+        for c in range(cols):
+            if resid[r, c] > limit:
+                for s in range(-dilate, dilate + 1):
+                    use[r, (c + s) % cols] = False
+    total = np.zeros(cols)
+    count = np.zeros(cols)
+    frac = np.zeros(rows)
+    for r in range(rows):
+        n_used = 0
+        for c in range(cols):
+            if use[r, c]:
+                total[c] += V[r, c]
+                count[c] += 1.0
+                n_used += 1
+        frac[r] = n_used / cols
+    mean = np.zeros(cols)
+    for c in range(cols):
+        if count[c] > 0:
+            mean[c] = total[c] / count[c]
+    return use, mean, frac
+
+
+@njit(cache=True, nogil=True)
+def _scatter(F, P, used):
+    """``sum_j |F_jk - P_k|^2`` over the rows ``used``, per harmonic ``k``."""
+    out = np.zeros(F.shape[1])
+    for r in range(F.shape[0]):
+        if used[r]:
+            for k in range(F.shape[1]):
+                e = F[r, k] - P[k]
+                out[k] += e.real * e.real + e.imag * e.imag
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _profile_at(first, n, origin_m, bin_m, x_ref_m, circumference_m, table):
+    """Return the profile table at bins ``first .. first + n - 1`` (``_Profile.at``, fused)."""
+    out = np.empty(n)
+    cells = len(table) - 1
+    for i in range(n):
+        x = origin_m + bin_m * (first + i)
+        u = (((x - x_ref_m) / circumference_m) % 1.0) * cells
+        out[i] = _interp_unit(u, table)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _interp_unit(x, fp):
+    """``np.interp(x, arange(len(fp)), fp)`` for ``0 <= x <= len(fp) - 1``."""
+    j = int(np.floor(x))
+    if j >= len(fp) - 1:
+        return fp[len(fp) - 1]
+    return (fp[j + 1] - fp[j]) * (x - j) + fp[j]
 
 
 def drift_removed(y: np.ndarray, period_bins: float) -> np.ndarray:
@@ -218,6 +394,19 @@ def _column_median(V: np.ndarray, finite: np.ndarray) -> np.ndarray:
     return np.where(cnt > 0, med, 0.0)
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array, by one single-index partition.
+
+    numpy partitions at one index with SIMD but falls back to a scalar selection for two (an
+    even count's middle pair): 40 us against 220 on 18 000 values.
+    """
+    k = len(x) // 2
+    part = np.partition(x, k)
+    if len(x) % 2:
+        return float(part[k])
+    return float(0.5 * (part[:k].max() + part[k]))
+
+
 class _Profile:
     """The kept revolutions (phase domain) and the shrunk profile learned from them."""
 
@@ -227,7 +416,13 @@ class _Profile:
         self.window = window
         self.outlier_sigma, self.dilate = outlier_sigma, dilate
         self.min_revolutions = min_revolutions
+        self.k_min = 1                  # harmonics below this are not subtracted (refit)
         self.revs = np.full((window, n_phase), np.nan)
+        # Each kept revolution's harmonics with its NaNs as zeros: a refit corrects only the
+        # revolutions with values not used (the FFT of all 64 was 0.15 of a refit).
+        self.spec = np.zeros((window, n_phase // 2 + 1), complex)
+        # Per revolution and phase point: 1 the wheel in flight, 0 not, NaN not known.
+        self.flight = np.full((window, n_phase), np.nan)
         self.index = np.zeros(window, np.int64)        # revolution number in each slot
         self.filled = np.zeros(window, bool)
         self.count = 0
@@ -242,10 +437,12 @@ class _Profile:
         self.used = np.zeros(0, bool)
         self.n_eff = 0.0
 
-    def push(self, j: int, v: np.ndarray) -> None:
-        """Keep revolution ``j``'s phase-domain values (NaN: not learnable)."""
+    def push(self, j: int, v: np.ndarray, flight: Optional[np.ndarray] = None) -> None:
+        """Keep revolution ``j``'s phase-domain values (NaN: not learnable) and flights."""
         slot = self.count % self.window
         self.revs[slot] = v
+        self.flight[slot] = np.nan if flight is None else flight
+        self.spec[slot] = np.fft.rfft(np.where(np.isfinite(v), v, 0.0))
         self.index[slot] = j
         self.filled[slot] = True
         self.count += 1
@@ -260,44 +457,51 @@ class _Profile:
         k = np.arange(self.n // 2 + 1)
         shift = eps * (j_next - self.index[kept])
         spec = np.fft.rfft(ref, axis=1) * np.exp(-2j * np.pi * k[None, :] * shift[:, None])
-        self.revs[kept] = np.where(np.isfinite(self.revs[kept]),
-                                   np.fft.irfft(spec, self.n, axis=1), np.nan)
+        rotated = np.where(np.isfinite(self.revs[kept]), np.fft.irfft(spec, self.n, axis=1),
+                           np.nan)
+        self.revs[kept] = rotated
+        self.spec[kept] = np.fft.rfft(np.where(np.isfinite(rotated), rotated, 0.0), axis=1)
+        rows = np.flatnonzero(kept)
+        for r, s in zip(rows, np.round(shift * self.n).astype(int)):
+            self.flight[r] = np.roll(self.flight[r], s)     # the same delay, whole points
         self.index[kept] -= j_next
 
     def _used(self, V: np.ndarray) -> np.ndarray:
         """Which values to learn from: finite, not a one-off outlier (module step 3)."""
-        finite = np.isfinite(V)
-        if not finite.any():
-            return finite
-        med = _column_median(V, finite)
-        resid = np.abs(np.where(finite, V, 0.0) - med[None, :])
-        scale = 1.4826 * float(np.median(resid[finite]))
-        out = finite & (resid > self.outlier_sigma * scale)
-        if out.any() and self.dilate > 0:
-            grown = out.copy()
-            for s in range(1, self.dilate + 1):
-                grown |= np.roll(out, s, axis=1) | np.roll(out, -s, axis=1)
-            out = grown
-        return finite & ~out
+        return self._robust(V)[0]
+
+    def _robust(self, V: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return (used, column means of the used, row shares used) of ``V`` (:meth:`_used`)."""
+        # The columns sorted as rows of the transpose: numpy sorts contiguous rows with SIMD
+        # (a window of 64 by 290: 30 us, against 170 along the strided axis 0).
+        resid, pool = _residuals(V, np.sort(np.ascontiguousarray(V.T), axis=1))
+        limit = self.outlier_sigma * 1.4826 * _median(pool) if len(pool) else np.inf
+        return _robust_mean(V, resid, limit, self.dilate)
 
     def refit(self) -> None:
         """Robust mean revolution, its harmonics' scatter, the Wiener gains, the table."""
         kept = self.filled
-        V = self.revs[kept]
-        use = self._used(V)
-        cnt = use.sum(axis=0)
-        mean = np.where(cnt > 0, np.where(use, V, 0.0).sum(axis=0) / np.maximum(cnt, 1), 0.0)
-        filled = np.where(use, V, mean[None, :])
-        self.F = np.fft.rfft(filled, axis=1) / self.n
-        self.P = np.fft.rfft(mean) / self.n
-        frac = use.mean(axis=1)
+        full = bool(kept.all())
+        V = self.revs if full else self.revs[kept]
+        use, mean, frac = self._robust(V)
+        # The revolutions' harmonics with the values not used replaced by the mean: the kept
+        # spectra (NaNs as zeros) plus the spectra of the replacements (by linearity).
+        scale = 1.0 / self.n           # a real factor: numpy divides complex by complex
+        F = (self.spec if full else self.spec[kept]) * scale
+        partial = np.flatnonzero(~use.all(axis=1))
+        if len(partial):
+            V0 = np.where(np.isfinite(V[partial]), V[partial], 0.0)
+            fill = np.where(use[partial], 0.0, mean[None, :] - V0)
+            F[partial] += np.fft.rfft(fill, axis=1) * scale
+        self.F = F
+        self.P = np.fft.rfft(mean) * scale
         self.used = frac >= MIN_REVOLUTION_FRACTION
         self.t = self.index[kept].astype(float)
         n_used = int(self.used.sum())
         self.n_eff = float(frac[self.used].sum())
         if n_used >= 2:
-            scatter = np.abs(self.F[self.used] - self.P[None, :]) ** 2
-            self.var_rev = scatter.sum(axis=0) / (n_used - 1) * (n_used / self.n_eff)
+            scatter = _scatter(self.F, self.P, self.used)
+            self.var_rev = scatter / (n_used - 1) * (n_used / self.n_eff)
             self.var = self.var_rev / self.n_eff
         else:
             self.var_rev = np.full(len(self.P), np.inf)
@@ -305,17 +509,21 @@ class _Profile:
         with np.errstate(invalid='ignore', divide='ignore'):
             gain = np.clip(1.0 - self.var / np.abs(self.P) ** 2, 0.0, 1.0)
         gain = np.where(np.isfinite(gain), gain, 0.0)
-        gain[0] = 0.0
+        # Not subtracted: the mean, and the orders longer than SEARCH_LONGEST_M, where the
+        # filter's drift passes for periodic (~20 um at order 1 on a round wheel) and taking
+        # it out added error (default, round wheels: bins within 1 std 67 -> 59 %).
+        gain[:self.k_min] = 0.0
         if self.n % 2 == 0:
             gain[-1] = 0.0
         if n_used < self.min_revolutions:
             gain[:] = 0.0
         self.gain = gain
         fine = self.n * OVERSAMPLE
-        spec = np.zeros(fine // 2 + 1, complex)
-        spec[:len(gain)] = gain * self.P
-        table = np.fft.irfft(spec, fine) * fine
-        self.table = np.concatenate([table, table[:1]])
+        table = np.empty(fine + 1)
+        table[:fine] = np.fft.irfft(gain * self.P, fine)      # zero-padded to fine // 2 + 1
+        table[:fine] *= fine
+        table[fine] = table[0]
+        self.table = table
 
     def at(self, phase: np.ndarray) -> np.ndarray:
         """Return the shrunk profile at phases (revolutions, any real) by table interpolation."""
@@ -325,6 +533,14 @@ class _Profile:
     def profile_m(self) -> np.ndarray:
         """Return the shrunk profile on the phase grid."""
         return np.fft.irfft(self.gain * self.P, self.n) * self.n
+
+    def flight_fraction(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(share of the kept revolutions in flight, how many known) per phase point."""
+        rows = self.flight[self.filled]
+        known = np.isfinite(rows)
+        count = known.sum(axis=0)
+        thrown = np.where(known, rows, 0.0).sum(axis=0)
+        return thrown / np.maximum(count, 1), count
 
 
 class WheelProfileTracker:
@@ -336,15 +552,30 @@ class WheelProfileTracker:
     ``flush`` releases what is held; ``released_up_to`` is one past the last bin released.
     Bins skipped between calls go out NaN with :data:`.quality.NO_DATA`; bins before
     ``released_up_to`` given again are ignored.
+
+    Flats (:mod:`.wheel_flats`) are looked for every ``flat_every`` revolutions (and at the
+    warm-up's end). With ``mask_strikes`` (the rail has other wheels to give it there), a
+    found flat's bins from ``STRIKE_BEFORE_M`` before to ``MASK_AFTER_M`` after each of its
+    strikes go out NaN, flagged :data:`.quality.WHEEL_FLIGHT` (what the fuser shows only if
+    no other wheel gives the bin), from the bin the flat was found at on (the held bins
+    too, if found at the warm-up's end); they are still learned from (the flat is periodic,
+    the wheel's).
     """
 
     def __init__(self, nominal_circumference_m: float, bin_m: float, origin_m: float,
-                 params: Optional[WheelParams] = None):
+                 params: Optional[WheelParams] = None, mask_strikes: bool = False):
         self.params = params or WheelParams()
+        self.mask_strikes = mask_strikes
+        self.flats: List[Flat] = []
+        self.flat_from: List[int] = []          # per flat, the first bin masked
+        self.masked_bins = 0
+        self.now_bin = 0                        # the bin the output has reached (a look's)
         self.nominal_m, self.bin_m, self.origin_m = nominal_circumference_m, bin_m, origin_m
         p = self.params
         self.n_phase = p.n_phase or 2 * int(np.ceil(0.5 * nominal_circumference_m / bin_m))
         self.shortest_m = p.shortest_m or 3.0 * bin_m
+        self.flat_shortest_m = p.flat_shortest_m or 4.0 * bin_m
+        self.phase_fractions = np.arange(self.n_phase) / self.n_phase
         self.profile = _Profile(self.n_phase, p.window_revolutions, p.outlier_sigma,
                                 int(round(p.outlier_dilate_m / bin_m)), p.min_revolutions)
         self.C: Optional[float] = None          # None: warming up
@@ -356,6 +587,7 @@ class WheelProfileTracker:
         self.released_up_to: Optional[int] = None
         self.end: Optional[int] = None          # one past the last bin received
         self.buf = np.zeros(0)                  # learnable values (NaN: not), from buf_first
+        self.fbuf = np.zeros(0)                 # in flight 1, not 0, not known NaN (same bins)
         self.buf_first = 0
         self.hold: List[Tuple[np.ndarray, np.ndarray]] = []
         self.learnable_held = 0
@@ -418,8 +650,14 @@ class WheelProfileTracker:
         return first, values, flags
 
     def _append(self, values: np.ndarray, flags: np.ndarray) -> None:
-        learn = np.where(flags == 0, values, np.nan)
+        # Learned from where the estimate holds; a bin flagged only for the model's live
+        # calibration still holds as an estimate (and when that flag ends depends on when
+        # the fit completes: learning from it keeps the output independent of chunking).
+        learn = np.where((flags & ~np.uint8(quality.CALIBRATION)) == 0, values, np.nan)
         self.buf = np.concatenate([self.buf, learn])
+        flight = (flags & quality.WHEEL_FLIGHT) != 0
+        self.fbuf = np.concatenate([self.fbuf, np.where(
+            flight, 1.0, np.where(np.isfinite(values), 0.0, np.nan))])
         self.end += len(values)
 
     # -- warm-up -------------------------------------------------------------------------
@@ -429,7 +667,7 @@ class WheelProfileTracker:
         p = self.params
         need = int(round(p.warmup_m / self.bin_m))
         cap = int(round(MAX_HOLD_FACTOR * p.warmup_m / self.bin_m))
-        learnable = np.isfinite(values) & (flags == 0)
+        learnable = np.isfinite(values) & ((flags & ~np.uint8(quality.CALIBRATION)) == 0)
         counts = self.learnable_held + np.cumsum(learnable)
         held = self.end - self.buf_first
         done = np.flatnonzero((counts >= need) | (held + np.arange(1, len(values) + 1) >= cap))
@@ -461,12 +699,14 @@ class WheelProfileTracker:
                     break
                 self.C *= 1.0 + eps
         self._learn_held()
+        self._look_for_flats(self.buf_first)
 
     def _learn_held(self) -> None:
         """Learn from every revolution complete in the held bins (from scratch)."""
         self.profile = _Profile(self.n_phase, self.params.window_revolutions,
                                 self.params.outlier_sigma, self.profile.dilate,
                                 self.params.min_revolutions)
+        self.profile.k_min = int(np.ceil(self.C / SEARCH_LONGEST_M))
         self.next_rev = 0
         self.revs_learned = 0
         while self._ready_at(self.next_rev) <= self.end:
@@ -475,10 +715,12 @@ class WheelProfileTracker:
 
     def _release_held(self) -> Tuple[np.ndarray, np.ndarray]:
         values = np.concatenate([h[0] for h in self.hold])
-        flags = np.concatenate([h[1] for h in self.hold])
+        flags = np.concatenate([h[1] for h in self.hold]).astype(np.uint8)
         start = self.released_up_to
         self.hold = []
-        return values - self._wheel_at(start, len(values)), flags
+        out = values - self._wheel_at(start, len(values))
+        self._mask(start, out, flags)
+        return out, flags
 
     # -- live ----------------------------------------------------------------------------
 
@@ -495,28 +737,42 @@ class WheelProfileTracker:
             a = max(ready, cursor)
             out[cursor - start:a - start] = values[cursor - start:a - start] - \
                 self._wheel_at(cursor, a - cursor)
+            self._mask(cursor, out[cursor - start:a - start], flags[cursor - start:a - start])
             cursor = a
+            self.now_bin = cursor
             self._learn_one(refit=True)
         out[cursor - start:] = values[cursor - start:] - self._wheel_at(cursor, stop - cursor)
+        self._mask(cursor, out[cursor - start:], flags[cursor - start:])
         self._trim()
         return out, flags
 
     def _wheel_at(self, first: int, n: int) -> np.ndarray:
         if n <= 0:
             return np.zeros(0)
-        x = self.origin_m + self.bin_m * np.arange(first, first + n)
-        return self.profile.at((x - self.x_ref) / self.C)
+        return _profile_at(first, n, self.origin_m, self.bin_m, self.x_ref, self.C,
+                           self.profile.table)
 
     def _span(self, j: int) -> Tuple[np.ndarray, int, int]:
         """Revolution ``j``'s phase points (bin units) and the bins its learning reads."""
-        u = (self.x_ref + (j + np.arange(self.n_phase) / self.n_phase) * self.C
-             - self.origin_m) / self.bin_m
+        u = (self.x_ref + (j + self.phase_fractions) * self.C - self.origin_m) / self.bin_m
+        return (u,) + self._bounds(j)
+
+    def _bounds(self, j: int) -> Tuple[int, int]:
+        """Return the bins revolution ``j``'s learning reads (:meth:`_span`'s, no points).
+
+        From its first and last point, computed as :meth:`_span` computes them (the same
+        floats): per revolution this was called thrice, with the array each time.
+        """
         reach = int(np.ceil(0.5 * self.C / self.bin_m)) + LANCZOS_A + 2
-        return u, int(np.floor(u[0])) - reach, int(np.ceil(u[-1])) + reach
+        u_first = (self.x_ref + (j + self.phase_fractions[0]) * self.C - self.origin_m) / \
+            self.bin_m
+        u_last = (self.x_ref + (j + self.phase_fractions[-1]) * self.C - self.origin_m) / \
+            self.bin_m
+        return int(np.floor(u_first)) - reach, int(np.ceil(u_last)) + reach
 
     def _ready_at(self, j: int) -> int:
         """Bin index one past the last bin revolution ``j``'s learning needs."""
-        return self._span(j)[2]
+        return self._bounds(j)[1]
 
     def _learn_one(self, refit: bool) -> None:
         """Resample revolution ``next_rev`` and keep it; refit; now and then refine C."""
@@ -524,12 +780,14 @@ class WheelProfileTracker:
         u, lo, hi = self._span(j)
         a, b = lo - self.buf_first, hi - self.buf_first
         seg = np.full(hi - lo, np.nan)
+        fseg = np.full(hi - lo, np.nan)
         sa, sb = max(a, 0), min(b, len(self.buf))
         if sb > sa:
             seg[sa - a:sb - a] = self.buf[sa:sb]
-        d = drift_removed(seg, self.C / self.bin_m)
-        taps, w = _lanczos_weights(u - lo)
-        self.profile.push(j, np.sum(d[taps] * w, axis=1))
+            fseg[sa - a:sb - a] = self.fbuf[sa:sb]
+        flight = fseg[np.clip(np.floor(u - lo).astype(np.int64), 0, hi - lo - 1)]
+        self.profile.push(j, _resample_revolution(seg, u - lo, self.C / self.bin_m,
+                                                  MIN_VALID_FRACTION), flight)
         self.next_rev += 1
         self.revs_learned += 1
         refine = self.detected and self.revs_learned % self.params.refine_every == 0
@@ -539,6 +797,54 @@ class WheelProfileTracker:
             self.profile.refit()
             if refine:
                 self._refine()
+        if refit and self.revs_learned % self.params.flat_every == 0:
+            self._look_for_flats(self.now_bin)
+
+    def _look_for_flats(self, from_bin: int) -> None:
+        """Find the flats in what is learned; a new one is masked from ``from_bin`` on.
+
+        A flat found again (within ``SAME_FLAT_M``) keeps where its masking began and takes
+        the new sizes and place (the circumference is refined as the tracker goes).
+        """
+        prof = self.profile
+        if not self.detected or prof.n_eff < self.params.min_revolutions:
+            return
+        fraction, count = prof.flight_fraction()
+        found = wheel_flats(self._estimate(), self.flat_shortest_m, self.params.flats,
+                            fraction, count)
+        for flat in found:
+            # The same flat: found again near it, or its strike found before what was taken
+            # for it (its flights' start); a flat found just after a known one is its flight.
+            same = [k for k, f in enumerate(self.flats) if circular_distance_m(
+                f.chainage_m, flat.chainage_m, self.C) < SAME_FLAT_M or
+                0.0 < (f.chainage_m - flat.chainage_m) % self.C <= STRIKE_AFTER_M]
+            flight = any(0.0 < (flat.chainage_m - f.chainage_m) % self.C <= STRIKE_AFTER_M
+                         for f in self.flats)
+            if same:
+                k = same[0]
+                self.flats[k] = replace(flat, masked_from_m=self.flats[k].masked_from_m)
+            elif flight:
+                continue
+            elif len(self.flats) < MAX_TRACKED_FLATS:       # bounded, whatever the data
+                masked_from = self.origin_m + self.bin_m * from_bin if self.mask_strikes \
+                    else float('nan')
+                self.flats.append(replace(flat, masked_from_m=masked_from))
+                self.flat_from.append(from_bin)
+
+    def _mask(self, first: int, out: np.ndarray, flags: np.ndarray) -> None:
+        """Leave out (NaN, flagged) the bins at found flats' strikes (class docstring)."""
+        if not self.mask_strikes or not self.flats or not len(out):
+            return
+        index = first + np.arange(len(out))
+        x = self.origin_m + self.bin_m * index
+        hit = np.zeros(len(out), bool)
+        for flat, from_bin in zip(self.flats, self.flat_from):
+            after = (x - flat.chainage_m + STRIKE_BEFORE_M) % self.C - STRIKE_BEFORE_M
+            hit |= (after <= MASK_AFTER_M) & (index >= from_bin)
+        if hit.any():
+            self.masked_bins += int(np.count_nonzero(hit & np.isfinite(out)))
+            out[hit] = np.nan
+            flags[hit] |= quality.WHEEL_FLIGHT
 
     def _refine(self) -> None:
         """Correct C by the window's phase slope where it is significant (module step 6)."""
@@ -562,16 +868,20 @@ class WheelProfileTracker:
 
     def _trim(self) -> None:
         """Forget bins no revolution still to learn needs (bounded memory)."""
-        keep_from = self._span(self.next_rev)[1]
+        keep_from = self._bounds(self.next_rev)[0]
         cut = keep_from - self.buf_first
         if cut > 4096:
             self.buf = self.buf[cut:]
+            self.fbuf = self.fbuf[cut:]
             self.buf_first += cut
 
     # -- output --------------------------------------------------------------------------
 
     def estimate(self) -> WheelEstimate:
         """Return the wheel as learned so far (before the warm-up ends: the nominal, nothing)."""
+        return replace(self._estimate(), flats=list(self.flats), masked_bins=self.masked_bins)
+
+    def _estimate(self) -> WheelEstimate:
         prof = self.profile
         return WheelEstimate(
             circumference_m=float(self.C if self.C is not None else self.nominal_m),

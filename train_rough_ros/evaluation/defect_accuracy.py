@@ -82,20 +82,24 @@ def defect_scores(detections: Sequence, truth: Sequence[Defect], length_m: float
     weld.
     With ``voids`` (the true voids, :func:`read_truth_voids`), the detections of kind
     ``void`` are scored against them on each of ``rails`` (:func:`void_scores`, the entry
-    ``voids``); the other scores leave them out either way.
+    ``voids``); the other scores leave them out either way. Only the true defects of ``rails``
+    (the rails estimated) are scored: with one side instrumented, the other rail's defects
+    are nobody's to find.
     """
     if voids is not None:
         void_part = void_scores(detections, voids, length_m, rails)
     detections = [d for d in detections if d.kind != 'void']
+    all_welds = [t for t in truth if t.kind == 'weld']
+    if weld_separability is not None and len(weld_separability) != len(all_welds):
+        raise ValueError(f'{len(weld_separability)} separabilities for {len(all_welds)} welds')
+    separable = dict(zip(map(id, all_welds), weld_separability or ()))
+    truth = [t for t in truth if t.rail in rails]
     pairs, false_alarms, missed = match(detections, truth, tolerance_m)
     found = {id(t) for t, _ in pairs}
 
     def recall(items):
         return (sum(id(t) in found for t in items) / len(items)) if items else None
     all_welds = [t for t in truth if t.kind == 'weld']
-    if weld_separability is not None and len(weld_separability) != len(all_welds):
-        raise ValueError(f'{len(weld_separability)} separabilities for {len(all_welds)} welds')
-    separable = dict(zip(map(id, all_welds), weld_separability or ()))
     welds = [t for t in all_welds if separable.get(id(t), np.inf) >= min_weld_separability]
     squats = [t for t in truth if t.kind == 'squat' and t.length_m > min_squat_length_m]
     weld_depth = [d.depth_m / t.depth_m - 1 for t, d in pairs if t.kind == 'weld']

@@ -11,13 +11,10 @@ from typing import List, Optional, Tuple
 import numpy as np
 
 from ..analysis.wheel_condition import FlatFound, WheelCondition, wheel_condition
-
-# Two flats of one wheel closer than this along the circumference are the same flat.
-SAME_FLAT_M = 0.05
-# A flat's strike throws the wheel: its estimate is off from just before the strike to where
-# the wheel has landed again: rail alerts at a 50 mm flat's strikes (20 m/s, rigid track, the
-# simulator's wheel_flats) lay 0 .. +0.72 m after it, its landing's dip +0.45 m after it.
-STRIKE_BEFORE_M, STRIKE_AFTER_M = 0.15, 0.75
+from ..estimation.wheel_flats import (SAME_FLAT_M, STRIKE_AFTER_M, STRIKE_BEFORE_M,
+                                      circular_distance_m, strikes_only)
+__all__ = ['STRIKE_AFTER_M', 'STRIKE_BEFORE_M', 'SAME_FLAT_M', 'WheelWatch', 'at_flat_strike',
+           'strikes_only', 'wheel_conditions']
 
 
 def wheel_conditions(estimator, shortest_m: float) -> List[Tuple[int, object, WheelCondition]]:
@@ -32,26 +29,6 @@ def wheel_conditions(estimator, shortest_m: float) -> List[Tuple[int, object, Wh
         condition.flats = strikes_only(condition.flats, condition.circumference_m)
         out.append((wheel, estimate, condition))
     return out
-
-
-def strikes_only(flats: List[FlatFound], circumference_m: float) -> List[FlatFound]:
-    """Drop the dips that are a flat's landing: within ``STRIKE_AFTER_M`` after another dip.
-
-    A flat throws the wheel and it lands again a few decimetres on, every revolution: a
-    second periodic dip of the same wheel, not a second flat.
-    """
-    kept = []
-    for flat in flats:
-        landing = any(0.0 < (flat.chainage_m - other.chainage_m) % circumference_m
-                      <= STRIKE_AFTER_M for other in flats if other is not flat)
-        if not landing:
-            kept.append(flat)
-    return kept or flats[:1]
-
-
-def _circular_distance_m(a_m: float, b_m: float, circumference_m: float) -> float:
-    d = abs(a_m - b_m) % circumference_m
-    return min(d, circumference_m - d)
 
 
 class WheelWatch:
@@ -76,7 +53,7 @@ class WheelWatch:
         new = []
         for wheel, _, condition in self.conditions:
             for flat in condition.flats:
-                if not any(w == wheel and _circular_distance_m(
+                if not any(w == wheel and circular_distance_m(
                         f.chainage_m, flat.chainage_m, condition.circumference_m) < SAME_FLAT_M
                         for w, f in self._known):
                     self._known.append((wheel, flat))
@@ -85,10 +62,12 @@ class WheelWatch:
 
 
 def at_flat_strike(chainage_m: float, rail: str, conditions) -> bool:
-    """Whether ``chainage_m`` on ``rail`` lies where a found flat of one of its wheels strikes.
+    """Whether ``chainage_m`` on ``rail`` lies where a found flat strikes, its bins fused.
 
     A flat strikes every circumference from one of its strikes on; what a rail detector finds
-    there is the wheel's, not the rail's (``wheel_flats.csv`` has it).
+    there is the wheel's, not the rail's (``wheel_flats.csv`` has it). From where its tracker
+    left the flat's strikes out of the fusion (``masked_from_m``), the rail's other wheels
+    gave the rail there: an alert there is the rail's.
     """
     from ..model.vehicle import rail_of_wheel
     for wheel, _, condition in conditions:
@@ -96,6 +75,9 @@ def at_flat_strike(chainage_m: float, rail: str, conditions) -> bool:
             continue
         c_m = condition.circumference_m
         for flat in condition.flats:
+            if np.isfinite(getattr(flat, 'masked_from_m', np.nan)) and \
+                    chainage_m >= flat.masked_from_m:
+                continue
             after = (chainage_m - flat.chainage_m + STRIKE_BEFORE_M) % c_m - STRIKE_BEFORE_M
             if -STRIKE_BEFORE_M <= after <= STRIKE_AFTER_M:
                 return True
