@@ -319,9 +319,11 @@ def aligned(fleet):
     back = bins.set_column(0, 'chainage_m', pc.subtract(605.0, bins['chainage_m']))
     back = back.set_column(1, 'rail', pa.array(
         ['right' if r == 'left' else 'left' for r in bins['rail'].to_pylist()]))
+    # As batch stores a decreasing run: in line chainage and line rails.
     store.write_run(fleet_store.RunRecord('back-1', 'default', {
         'status': 'ok', 'direction': 'decreasing', 'start_chainage_m': 300.0,
-        'date': datetime(2030, 1, 1, tzinfo=timezone.utc)}), {'bins': back})
+        'date': datetime(2030, 1, 1, tzinfo=timezone.utc)}),
+        fleet_store.to_line_frame({'bins': back}, 300.0, 100.0))
     return store, align_line(store.path, 'default', window_m=100.0)
 
 

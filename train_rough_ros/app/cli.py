@@ -273,6 +273,7 @@ def _cmd_batch(args) -> int:
     """Process many bags on Dask into a condition store (:mod:`..fleet.batch`)."""
     from pathlib import Path
     from .progress import Progress
+    from ..fleet.align import format_alignments
     from ..fleet.batch import check_job, Job, print_outcome, read_list, run_batch
     from ..fleet.store import Store
     import time
@@ -288,12 +289,32 @@ def _cmd_batch(args) -> int:
     outcomes = run_batch(jobs, args.out, workers=args.workers, scheduler=args.scheduler,
                          processes=not args.threads,
                          progress=Progress('batch', enabled=not args.quiet),
-                         report=print_outcome)
+                         report=print_outcome,
+                         on_aligned=lambda line, result: print(format_alignments(line, result)))
     count = {s: sum(o.status == s for o in outcomes) for s in ('ok', 'failed', 'skipped')}
     print(f"batch: {count['ok']} stored, {count['failed']} failed, {count['skipped']} skipped "
           f'in {time.perf_counter() - start:.1f} s; store {Path(args.out)} '
           f'({Store(args.out).size_bytes() / 1e6:.2f} MB)')
     return 1 if count['failed'] else 0
+
+
+def _cmd_simulate_fleet(args) -> int:
+    """Simulate a fleet's passes over one line into bags and a batch list (:mod:`..sim.fleet`)."""
+    from .progress import Progress
+    from ..sim.fleet import load_fleet, simulate_fleet
+    fleet = load_fleet(args.fleet)
+    print(f'simulating fleet {fleet.name!r}: {fleet.description}', file=sys.stderr)
+
+    def report(line: str) -> None:
+        if not args.quiet:
+            print(f'simulate-fleet: {line}', file=sys.stderr, flush=True)
+
+    outcome = simulate_fleet(fleet, args.out, report=report, progress_for=lambda pass_id: (
+        Progress(f'  {pass_id}', enabled=not args.quiet and sys.stderr.isatty())))
+    print(f'wrote {args.out}: {len(outcome.simulated)} passes simulated, {len(outcome.kept)} '
+          f'kept, in {outcome.seconds:.1f} s; bag list {outcome.batch_list} '
+          f'(train-rough batch --from {outcome.batch_list} --out STORE)')
+    return 0
 
 
 def _cmd_query(args) -> int:
@@ -302,6 +323,28 @@ def _cmd_query(args) -> int:
     columns, rows = run_query(args.store, args.sql)
     formatter = format_csv if args.csv else format_json if args.json else format_table
     print(formatter(columns, rows))
+    return 0
+
+
+def _cmd_align(args) -> int:
+    """Align every run of a line to its reference in the store (:mod:`..fleet.align`)."""
+    from ..fleet.align import align_line, format_alignments
+    from ..fleet.trends import lines_of
+    if args.reference and not args.line and len(lines_of(args.store)) > 1:
+        raise UserError('align: --reference needs --line (the store has several lines)')
+    for line in lines_of(args.store, args.line):
+        results = align_line(args.store, line, reference=args.reference,
+                             window_m=args.window_m, max_shift_m=args.max_shift_m)
+        print(format_alignments(line, results))
+    return 0
+
+
+def _cmd_condition(args) -> int:
+    """Write the condition report of a store (:mod:`..fleet.condition`)."""
+    from ..fleet.condition import check_limit, write_condition
+    paths = write_condition(args.store, args.out, line=args.line,
+                            limit_db=check_limit(args.limit_db))
+    print('wrote ' + ', '.join(str(p) for p in paths.values()))
     return 0
 
 
@@ -437,6 +480,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=_cmd_batch)
 
+    p = sub.add_parser('simulate-fleet', help='simulate a fleet: many passes over one line '
+                       '(bags, truth, a batch list)')
+    p.add_argument('fleet', metavar='FLEET',
+                   help='fleet file: a name in config/fleets/ (small, year) or a YAML file')
+    p.add_argument('--out', required=True, help='folder to write (passes/, truth/, '
+                   'vehicles/, batch.csv); passes already there are kept')
+    p.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    p.set_defaults(func=_cmd_simulate_fleet)
+
     p = sub.add_parser('query', help='SQL (DuckDB) on a condition store')
     p.add_argument('store', help='the store folder of `train-rough batch`')
     p.add_argument('sql', help='the query; views bins, sections, defects, quality, runs '
@@ -445,6 +497,28 @@ def build_parser() -> argparse.ArgumentParser:
     form.add_argument('--csv', action='store_true', help='print CSV')
     form.add_argument('--json', action='store_true', help='print JSON')
     p.set_defaults(func=_cmd_query)
+
+    p = sub.add_parser('align', help="register the runs of a store's line(s) to a reference "
+                       'run (offset, odometry drift; written into the runs table)')
+    p.add_argument('store', help='the store folder of `train-rough batch`')
+    p.add_argument('--line', help='only this line (default: every line of the store)')
+    p.add_argument('--reference', metavar='RUN',
+                   help='the run id to align to (default: the first run of the line by date)')
+    p.add_argument('--window-m', type=float, default=200.0,
+                   help='correlation window (m, half overlapping; default 200)')
+    p.add_argument('--max-shift-m', type=float, default=50.0,
+                   help='largest offset searched (m, default 50: two starts +-20 m apart)')
+    p.set_defaults(func=_cmd_align)
+
+    p = sub.add_parser('condition', help='the condition over time of a store: HTML report '
+                       '(trends, grinding need, defect histories), runs.csv, '
+                       'track_defects.csv')
+    p.add_argument('store', help='the store folder of `train-rough batch`')
+    p.add_argument('--out', required=True, help='output folder (created)')
+    p.add_argument('--line', help='only this line (default: every line of the store)')
+    p.add_argument('--limit-db', type=float, metavar='X',
+                   help='the limit level in every band (dB re 1 um; default: ISO 3095)')
+    p.set_defaults(func=_cmd_condition)
 
     p = sub.add_parser('demo', help='the main job on the embedded default')
     p.add_argument('--out', default='demo_out', help='output folder')

@@ -11,8 +11,11 @@ residual misalignment.
 
 A run's *nominal* line chainage is its chainage as processed, ``x``, for a run in the
 increasing direction, and ``2 x0 - x`` (``x0`` its start chainage) in the decreasing one,
-where the run's left rail is the line's right. The aligned chainage of a bin is
-``nominal + offset_m + drift * (nominal - x0)``.
+where the run's left rail is the line's right. The store holds the nominal line chainage
+and line rails already (:func:`~train_rough_ros.fleet.store.to_line_frame` at storing time),
+so :func:`align_line` reads every run as it is; :func:`profiles` reflects run-frame bins when
+told their direction. The aligned chainage of a bin is
+``nominal + offset_m + drift * (nominal - x0)``: :func:`aligned_chainage`.
 """
 from dataclasses import dataclass
 import os
@@ -24,7 +27,7 @@ from .store import PART_FILE, RUNS_SCHEMA, Store
 from ..errors import UserError
 
 WINDOW_M = 200.0
-MAX_SHIFT_M = 25.0
+MAX_SHIFT_M = 50.0            # two starts +-20 m apart, and the drift over 2 km
 GRID_M = 0.01                 # the bins' 1 cm
 MIN_PEAK = 0.3                # a window whose best normalized correlation is lower: not used
 RAIL_SWAP = {'left': 'right', 'right': 'left'}
@@ -103,8 +106,10 @@ def window_offsets(reference, run, window_m: float = WINDOW_M,
             seg = own[rail][start:start + w]
             ref_part = _slice(ref[rail], lo, w + 2 * s)
             total = total + fftconvolve(ref_part, seg[::-1], mode='valid')
-            energy_run += float(seg @ seg)
-            energy_ref += float(ref_part @ ref_part) * w / len(ref_part)
+            # Sums, not BLAS dot products: a many-threaded BLAS on a busy machine spins for
+            # milliseconds per call (measured 10 ms for 20000 points).
+            energy_run += float(np.sum(seg * seg))
+            energy_ref += float(np.sum(ref_part * ref_part)) * w / len(ref_part)
         if energy_run <= 0 or energy_ref <= 0:
             continue
         k, value = _peak(np.asarray(total) / np.sqrt(energy_run * energy_ref))
@@ -165,6 +170,18 @@ def align(reference, run, start_m: float, window_m: float = WINDOW_M,
                      centres, offsets)
 
 
+def aligned_chainage(nominal_m, run: Dict):
+    """Line chainage of a run's stored (nominal) chainage: its ``runs`` row's alignment.
+
+    ``nominal + align_offset_m + align_drift * (nominal - start_chainage_m)``; a run not
+    aligned (nulls) keeps its nominal chainage.
+    """
+    nominal_m = np.asarray(nominal_m, float)
+    offset, drift = run.get('align_offset_m'), run.get('align_drift')
+    start = run.get('start_chainage_m') or 0.0
+    return nominal_m + (offset or 0.0) + (drift or 0.0) * (nominal_m - start)
+
+
 ALIGN_COLUMNS = ('aligned_to', 'align_offset_m', 'align_drift', 'align_residual_m',
                  'align_windows')
 
@@ -188,13 +205,19 @@ def align_line(store_path, line: str, reference: Optional[str] = None,
         raise UserError(f'align: reference {reference!r} is not an ok run of line {line!r}')
 
     def load(run):
-        bins = pq.read_table(store.partition('bins', line, run['run_id']) / PART_FILE)
-        return profiles(bins.to_pydict(), run['direction'] or 'increasing',
-                        run['start_chainage_m'] or 0.0)
+        # The store holds line chainage and line rails (decreasing runs reflected).
+        bins = pq.read_table(store.partition('bins', line, run['run_id']) / PART_FILE,
+                             columns=['chainage_m', 'rail', 'roughness_m', 'valid'])
+        return profiles({k: bins[k].to_numpy() for k in bins.column_names})
     ref = load(by_id[reference])
     results = {}
     for run in runs:
-        result = align(ref, load(run), run['start_chainage_m'] or 0.0, window_m, max_shift_m)
+        try:
+            own = load(run)
+        except UserError:               # no valid bins: nothing to align, nulls
+            own = None
+        result = own and align(ref, own, run['start_chainage_m'] or 0.0, window_m,
+                               max_shift_m)
         results[run['run_id']] = result
         _write_alignment(store, run, reference, result)
     return results
@@ -206,7 +229,7 @@ def _write_alignment(store: Store, run: Dict, reference: str,
     import pyarrow as pa
     import pyarrow.parquet as pq
     values = {k: run.get(k) for k in RUNS_SCHEMA.names}
-    values.update(aligned_to=reference)
+    values.update({k: None for k in ALIGN_COLUMNS}, aligned_to=reference)   # none stale
     if result is not None:
         values.update(align_offset_m=result.offset_m, align_drift=result.drift,
                       align_residual_m=result.residual_m, align_windows=result.windows)
@@ -215,3 +238,16 @@ def _write_alignment(store: Store, run: Dict, reference: str,
     pq.write_table(pa.Table.from_pylist([values], schema=RUNS_SCHEMA), tmp,
                    compression='zstd')
     os.replace(tmp, path)
+
+
+def format_alignments(line: str, results: Dict) -> str:
+    """One line per run: offset, drift (%), residual and windows, or why it has none."""
+    lines = [f'align: line {line}, {len(results)} runs']
+    for run_id, result in sorted(results.items()):
+        if result is None:
+            lines.append(f'  {run_id}: not aligned (no window correlates with the reference)')
+        else:
+            lines.append(f'  {run_id}: offset {result.offset_m:+.3f} m, drift '
+                         f'{100 * result.drift:+.4f} %, residual {result.residual_m * 1e3:.1f} '
+                         f'mm ({result.windows} windows)')
+    return '\n'.join(lines)

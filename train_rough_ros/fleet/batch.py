@@ -32,7 +32,7 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence
 
 from .store import content_hash, params_json, run_id_for, run_tables, RunRecord, safe_name, \
-    Store
+    Store, to_line_frame
 from ..errors import UserError
 
 LIST_KEYS = ('bag', 'vehicle', 'params', 'line', 'direction', 'start_chainage_m')
@@ -111,6 +111,10 @@ def run_job(job: Job, store_path: str) -> Dict:
         summary, out_dir = _process(job, scratch)
         values.update(_summary_values(summary, job.bag))
         tables = run_tables(out_dir)
+        if job.direction == 'decreasing':
+            params = summary.get('params') or {}
+            tables = to_line_frame(tables, params.get('start_chainage_m') or 0.0,
+                                   params.get('section_m') or 100.0)
         values.update(status='ok', error='')
     except Exception as exc:  # noqa: BLE001 - every failure of a bag is that bag's, one line
         values['error'] = _one_line(exc)
@@ -241,12 +245,16 @@ def plan(jobs: Sequence[Job], store: Store) -> List[Outcome]:
 def run_batch(jobs: Sequence[Job], store_path, workers: int = 2,
               scheduler: Optional[str] = None, processes: bool = True,
               progress: Optional[Callable[[float], None]] = None,
-              report: Optional[Callable[[Outcome], None]] = None) -> List[Outcome]:
+              report: Optional[Callable[[Outcome], None]] = None, align: bool = True,
+              on_aligned: Optional[Callable[[str, Dict], None]] = None) -> List[Outcome]:
     """Process ``jobs`` on Dask into the store; returns one outcome per job, in order.
 
     A ``LocalCluster`` of ``workers`` single-threaded workers (``processes=False``: threads
     of this process, quicker to start, for small batches), or the cluster at ``scheduler``.
-    ``report`` is called with each outcome as it is known (skipped ones first).
+    ``report`` is called with each outcome as it is known (skipped ones first). Then, with
+    ``align``, every line the jobs are on is aligned to its reference
+    (:func:`~train_rough_ros.fleet.align.align_line`, the first run by date) and
+    ``on_aligned(line, results)`` called with each line's alignments.
     """
     store = Store(store_path)
     store.path.mkdir(parents=True, exist_ok=True)
@@ -261,6 +269,13 @@ def run_batch(jobs: Sequence[Job], store_path, workers: int = 2,
             _run_on(client, todo, str(store.path.resolve()), progress, report)
     elif progress:
         progress(1.0)
+    if align:
+        from .align import align_line
+        lines = {r['line'] for r in store.runs() if r['status'] == 'ok'}
+        for line in sorted(lines & {o.job.line for o in outcomes}):
+            results = align_line(store.path, line)
+            if on_aligned:
+                on_aligned(line, results)
     return outcomes
 
 

@@ -18,6 +18,11 @@ batch start) removes them, so a crash never leaves a half run behind a ``runs`` 
 
 Numbers are float64 in every table (an integer column or one empty in a run would otherwise
 change type between runs); :data:`TEXT_COLUMNS` are strings, ``valid`` is boolean.
+
+Every table holds **line chainage and line rails**: a run recorded in the ``decreasing``
+direction (its chainage counts up from ``start_chainage_m`` as the train runs down the line,
+its left rail is the line's right) is reflected about its start and its rails swapped when it
+is stored (:func:`to_line_frame`), so runs of both directions compare bin for bin.
 """
 from dataclasses import dataclass, field
 import hashlib
@@ -158,6 +163,53 @@ def bins_table(path: Path) -> pa.Table:
             'std_m': std.cast(pa.float64()),
         }))
     return pa.concat_tables(parts)
+
+
+# Chainage columns of each table, and the (from, to) pairs that swap ends when reflected.
+CHAINAGE_COLUMNS = {'bins': ('chainage_m',), 'defects': ('chainage_m',),
+                    'wheel_flats': ('chainage_m',)}
+INTERVAL_COLUMNS = {'quality': ('from_m', 'to_m')}
+RAIL_SWAP = {'left': 'right', 'right': 'left'}
+
+
+def to_line_frame(tables: Dict[str, pa.Table], start_m: float,
+                  section_m: float) -> Dict[str, pa.Table]:
+    """Return a ``decreasing`` run's tables in line chainage: ``2 start_m - x``, rails swapped.
+
+    The run's chainage counts up from ``start_m`` while the line's counts down, and the
+    train's left is the line's right. A section ``[s, s + section_m)`` becomes
+    ``(2 start_m - s - section_m, 2 start_m - s]``, so ``section_start_m`` is its new low end;
+    a quality stretch's ``from_m``/``to_m`` swap. Rows are sorted by rail and chainage again
+    (the bins ascending, as an increasing run's). ``wheels`` keep their wheel names (the
+    vehicle's); their ``rail`` becomes the line rail the wheel ran on.
+    """
+    out = {}
+    for name, table in tables.items():
+        columns = {c: table[c] for c in table.column_names}
+        for column in CHAINAGE_COLUMNS.get(name, ()):
+            if column in columns:
+                columns[column] = _reflect(columns[column], start_m, 0.0)
+        if name == 'sections' and 'section_start_m' in columns:
+            columns['section_start_m'] = _reflect(columns['section_start_m'], start_m,
+                                                  section_m)
+        low, high = INTERVAL_COLUMNS.get(name, (None, None))
+        if low in columns and high in columns:
+            columns[low], columns[high] = (_reflect(columns[high], start_m, 0.0),
+                                           _reflect(columns[low], start_m, 0.0))
+        if 'rail' in columns:
+            columns['rail'] = pa.array([RAIL_SWAP.get(v, v) for v in
+                                        columns['rail'].to_pylist()], pa.string())
+        reflected = pa.table(list(columns.values()), names=list(columns))
+        keys = [k for k in ('rail', 'section_start_m', 'chainage_m', 'from_m')
+                if k in columns]
+        out[name] = reflected.sort_by([(k, 'ascending') for k in keys]) if keys else reflected
+    return out
+
+
+def _reflect(column, start_m: float, length_m: float):
+    """``2 start_m - x - length_m`` of a float column (nulls stay null)."""
+    import pyarrow.compute as pc
+    return pc.subtract(2.0 * start_m - length_m, column.cast(pa.float64()))
 
 
 def run_tables(out_dir: Path) -> Dict[str, pa.Table]:

@@ -120,11 +120,25 @@ def _motion(scenario: Scenario) -> _Motion:
     return _Motion(decimation, internal_hz, n_out, t_half, v_half, d_half)
 
 
+def rail_span_m(scenario: Scenario, vehicle: Vehicle) -> Tuple[float, float]:
+    """Return the chainage stretch ``(x0, x1)`` the rails of a run must cover.
+
+    Every wheel's path from its start to its end, with 5 m to spare at either end: what
+    :func:`_rails` synthesises, and what rails given to :func:`simulate` must span.
+    """
+    offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)
+    return _span(scenario, offsets, _motion(scenario))
+
+
+def _span(scenario: Scenario, offsets_m: np.ndarray, motion: _Motion) -> Tuple[float, float]:
+    return (scenario.start_chainage_m + offsets_m.min() - 5.0,
+            scenario.start_chainage_m + motion.d_half_m[-1] + offsets_m.max() + 5.0)
+
+
 def _rails(scenario: Scenario, vehicle: Vehicle, offsets_m: np.ndarray,
            motion: _Motion) -> RailProfiles:
     """Both rails over the stretch every wheel covers, with 5 m to spare at either end."""
-    x0 = scenario.start_chainage_m + offsets_m.min() - 5.0
-    x1 = scenario.start_chainage_m + motion.d_half_m[-1] + offsets_m.max() + 5.0
+    x0, x1 = _span(scenario, offsets_m, motion)
     return make_rails(x0, x1, scenario.profile_dx_m, scenario.level_offset_db,
                       scenario.defects, scenario.roughness_seed,
                       run_in_start_m=scenario.start_chainage_m + offsets_m.max(),
@@ -212,13 +226,26 @@ def _run_truth(scenario: Scenario, vehicle: Vehicle, inputs: _WheelInputs, motio
 
 
 def simulate(scenario: Scenario, vehicle: Optional[Vehicle] = None,
-             progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
-    """Simulate ``scenario`` (with its vehicle file unless ``vehicle`` is given)."""
+             progress: Optional[Callable[[float], None]] = None,
+             rails: Optional[RailProfiles] = None) -> SimulationResult:
+    """Simulate ``scenario`` (with its vehicle file unless ``vehicle`` is given).
+
+    ``rails``: the rails to run on instead of the scenario's own (its level, seed, defects,
+    run-in and zones are then not used): e.g. a fleet's line, one pass of many
+    (:mod:`.fleet`). They must cover :func:`rail_span_m` on a uniform grid of the scenario's
+    ``profile_dx_m`` or any other; the truth is written from them as they are.
+    """
     vehicle = vehicle or load_vehicle(scenario.vehicle_path())
     fs = scenario.sensors.rate_hz
     motion = _motion(scenario)
     offsets = np.repeat(np.asarray(vehicle.wheelset_offsets_m), 2)        # wheel order
-    rails = _rails(scenario, vehicle, offsets, motion)
+    if rails is None:
+        rails = _rails(scenario, vehicle, offsets, motion)
+    else:
+        x0, x1 = _span(scenario, offsets, motion)
+        if rails.x_m[0] > x0 + 1e-9 or rails.x_m[-1] < x1 - 1e-9:
+            raise ValueError(f'simulate: the rails given span {rails.x_m[0]:g}..'
+                             f'{rails.x_m[-1]:g} m, the run needs {x0:g}..{x1:g} m')
     line = None if scenario.track is None else TrackLine(
         scenario.track, scenario.track_variation, rails.x_m[0], rails.x_m[-1])
     origin = scenario.start_chainage_m + offsets
