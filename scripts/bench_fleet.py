@@ -36,6 +36,26 @@ from train_rough_ros.sim.fleet import load_fleet
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / 'docs' / 'fleet_results.md'
+NOTES = [
+    '## What it says, what is left (measured on `year`, 2026-12-16)', '',
+    '- Alignment: the increasing runs within 0.5 cm (p95). The decreasing ones sit 4.3 cm off',
+    '  as a constant (0.6 cm about it): the estimate is not a pure delay of the rail but has',
+    '  a phase that depends on wavelength (the causal 1 Hz drift high-pass: on `default` at',
+    '  20 m/s the estimate correlates best with the truth 1 cm early over the whole band, 0.2 cm',
+    '  late over 6-20 cm), so runs in opposite directions meet the reference 2 x ~2 cm apart.',
+    '  Bar: median <= 2 cm, p95 <= 5 cm: met increasing, not decreasing (median 4.3 cm). Next: a',
+    '  zero-phase drift high-pass offline (live stays causal), or its phase compensated.',
+    '- Trends of the growing section (truth +3 dB/year): 2.75-3.43 dB/year (bar +-1): met. The',
+    '  grinding: a drop found at the first pass after it in every section and band inside it:',
+    '  met. The squat: confirmed, seen in every pass since it appeared: met; its depth trend',
+    '  (0.07 mm/year against 1 mm/year) is the band-limited estimate\'s, not the geometry\'s.',
+    '- Confirmed defects the truth has not (seen in >= 2 passes, the issue\'s definition): 3 on',
+    '  1 km (bar 0.05 per km): not met. Each was seen in 2 of 17-24 passes (one 15 m past the',
+    '  ground stretch\'s end, where the detector\'s background is still the ground rail\'s);',
+    '  the true defects were seen in 10-24 of 24. A repeat-rate criterion would separate them.',
+    '- Dask: 2 workers 1.31x as fast as 1 on this 2-core machine (bar 1.6): not met; each',
+    '  worker process loads numba and the filter (~2 s) and the passes are short (4 s each).',
+]
 CLI = [sys.executable, '-m', 'train_rough_ros.app.cli']
 
 
@@ -110,7 +130,7 @@ def main(argv=None) -> int:
                  f'{times[1] / times[2]:.2f}x']
     else:
         text += [f'- batch, 2 workers: {times[2]:.0f}']
-    text += [f"- condition: {times['condition']:.0f}"]
+    text += [f"- condition: {times['condition']:.0f}", ''] + NOTES
     write_document(args.doc, '\n'.join(text) + '\n')
     return 0
 

@@ -1,6 +1,7 @@
 """Benchmark: roughness_node live at 1x, 8 sensors at 1 kHz, for 60 s of data.
 
 Usage: python scripts/bench_node.py [--seconds 60] [--track ballasted] [--calibration auto]
+       [--param NAME:=VALUE ...]
 
 Simulates the default scenario for the given duration, starts the node and the replay as
 separate processes (DDS on localhost), and prints the node's CPU use (% of one core, from
@@ -8,6 +9,8 @@ separate processes (DDS on localhost), and prints the node's CPU use (% of one c
 publication, p50/p99, from its diagnostics), how far behind the leading wheelset bins become
 final (measured on the bins received), and the samples dropped. ``--track`` gives the node's
 filter a track model (64 states instead of 32): its cost; the bag stays the default scenario's.
+``--param`` passes more node parameters (e.g. ``wheel_separation:=false``: the wheel trackers'
+cost by difference).
 """
 import argparse
 from dataclasses import replace
@@ -38,6 +41,8 @@ def main():
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--track', default='rigid', help="the node's track parameter")
     parser.add_argument('--calibration', default='off', help="the node's calibration parameter")
+    parser.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='another node parameter (repeatable)')
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ.update(ROS_DOMAIN_ID='77', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -55,7 +60,8 @@ def main():
         node = subprocess.Popen([sys.executable, '-m', 'train_rough_ros.ros.node', '--ros-args',
                                  '--params-file', str(ROOT / 'config' / 'node.yaml'),
                                  '-p', 'scale_calibration:=false', '-p', f'track:={args.track}',
-                                 '-p', f'calibration:={args.calibration}'],
+                                 '-p', f'calibration:={args.calibration}',
+                                 *[a for p in args.param for a in ('-p', p)]],
                                 env=env)
         rclpy.init()
         probe = rclpy.create_node('bench_probe')
