@@ -18,7 +18,8 @@ from ..io.csvio import read_rows
 MAX_TABLE_ROWS = 200
 DEFECT_NUMBERS = ('chainage_m', 'depth_m', 'length_m', 'score')
 
-_STYLE = """
+# The reports' style sheet (also the fleet condition report's, fleet/condition.py).
+REPORT_STYLE = """
 body { font-family: sans-serif; margin: 2em; max-width: 1300px; color: #222; }
 table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
 th, td { border: 1px solid #bbb; padding: 3px 8px; text-align: right; }
@@ -190,7 +191,8 @@ def write_report(out_dir) -> Path:
     parts.append(_sections_part(out_dir))
     parts.append(_calibration_part(out_dir, summary))
     page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Rail roughness '
-            f'report</title><style>{_STYLE}</style></head><body>{"".join(parts)}</body></html>')
+            f'report</title><style>{REPORT_STYLE}</style></head><body>{"".join(parts)}'
+            '</body></html>')
     path = out_dir / 'report.html'
     path.write_text(page, encoding='utf-8')
     return path

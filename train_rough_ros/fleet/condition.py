@@ -29,6 +29,7 @@ import numpy as np
 from .tracking import track_defects, track_row, TRACK_COLUMNS, TrackedDefect
 from .trends import (grinding_need, GrindingNeed, lines_of, load_levels, section_trends,
                      SectionTrend, trend_row, TREND_COLUMNS)
+from ..app.report import REPORT_STYLE
 from ..errors import UserError
 
 RUN_COLUMNS = ('run', 'bag', 'date', 'vehicle', 'direction', 'offset_m', 'scale',
@@ -38,13 +39,6 @@ SERIES_SHOWN = 6
 DEFECTS_SHOWN = 8
 DPI = 80
 _PNG = {'pil_kwargs': {'compress_level': 3}}
-_STYLE = """
-body { font-family: sans-serif; margin: 2em; max-width: 1300px; color: #222; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
-th, td { border: 1px solid #bbb; padding: 3px 8px; text-align: right; }
-th { background: #eee; } td.text { text-align: left; }
-tr.severe td { background: #fdd; } img { max-width: 100%; border: 1px solid #ddd; }
-"""
 
 
 def run_row(run: Dict) -> Dict:
@@ -107,7 +101,7 @@ def write_condition(store_path, out_dir, line: Optional[str] = None,
     write_csv(paths['grinding_need'], NEED_COLUMNS, need_rows)
     limit = 'ISO 3095' if limit_db is None else f'{limit_db:g} dB in every band'
     page = (f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>Track condition'
-            f'</title><style>{_STYLE}</style></head><body><h1>Track condition</h1>'
+            f'</title><style>{REPORT_STYLE}</style></head><body><h1>Track condition</h1>'
             f'<p>Store <code>{html.escape(str(store_path))}</code>; limit: {limit}; '
             f'{len(runs)} runs. The tables in full: <code>runs.csv</code>, '
             '<code>section_trends.csv</code>, <code>grinding_need.csv</code>, '
