@@ -15,7 +15,9 @@ circumference ``C``, wavelength ``C / k``, sinusoid amplitude ``a_k`` with noise
   a prominence of ``line_factor`` or more).
 - **Flats.** :mod:`train_rough_ros.estimation.wheel_flats` (the wheel's tracker finds them
   as it runs and leaves their strikes out of the rail's fusion): the tracker's, where the
-  estimate has them (``estimate.flats``), else the profile's dips found here.
+  estimate has them (``estimate.flats``), else its profile's dips
+  (:func:`~train_rough_ros.estimation.wheel_flats.wheel_flats`, with the same
+  :class:`~train_rough_ros.estimation.wheel_flats.FlatParams`).
 """
 from dataclasses import dataclass, field
 from typing import List, Optional
@@ -24,10 +26,7 @@ import numpy as np
 
 from .spectra import R0_M, band_edges_m, iso3095_level_db, third_octave_centres_m
 from ..estimation.wheel_flats import (Flat, FlatParams, harmonic_power_m2, prominences,
-                                      strikes_only)
-from ..estimation.wheel_flats import find_flats as _profile_flats
-
-FlatFound = Flat        # the name this module gave a flat before the finder moved
+                                      wheel_flats)
 
 
 @dataclass
@@ -45,24 +44,7 @@ class WheelCondition:
     polygon_prominence: float
     polygon_found: bool
     order_amplitudes_m: np.ndarray   # orders 0..max_order (noise-corrected)
-    flats: List[FlatFound] = field(default_factory=list)
-
-    @property
-    def exceeds_limit(self) -> np.ndarray:
-        """Bands above the limit (resolved ones only)."""
-        return self.resolved & (np.nan_to_num(self.band_levels_db, nan=-np.inf)
-                                > self.limit_db)
-
-
-@dataclass(frozen=True)
-class ConditionParams:
-    """Thresholds of :func:`wheel_condition` (module docstring)."""
-
-    max_order: int = 20
-    line_factor: float = 4.0
-    flat_longest_m: float = 0.2
-    min_depth_m: float = 20e-6
-    k_sigma: float = 6.0
+    flats: List[Flat] = field(default_factory=list)
 
 
 def band_levels(estimate, shortest_m: float, longest_m: Optional[float] = None):
@@ -108,22 +90,10 @@ def dominant_polygon(estimate, max_order: int = 20):
     return order, float(amp[order]), float(prom[order])
 
 
-def find_flats(estimate, shortest_m: float, params: ConditionParams) -> List[Flat]:
-    """Find the flats of a wheel's profile by its dips, landings dropped, deepest first."""
-    flats = _profile_flats(estimate, shortest_m, _flat_params(params))
-    return strikes_only(flats, estimate.circumference_m) if flats else flats
-
-
-def _flat_params(params: ConditionParams) -> FlatParams:
-    return FlatParams(max_order=params.max_order, line_factor=params.line_factor,
-                      flat_longest_m=params.flat_longest_m, min_depth_m=params.min_depth_m,
-                      k_sigma=params.k_sigma)
-
-
 def wheel_condition(estimate, shortest_m: float, longest_m: Optional[float] = None,
-                    params: Optional[ConditionParams] = None) -> WheelCondition:
+                    params: Optional[FlatParams] = None) -> WheelCondition:
     """Return a wheel's condition from its estimate (``shortest_m``: the shortest resolved)."""
-    params = params or ConditionParams()
+    params = params or FlatParams()
     centres, levels, noise_db, resolved = band_levels(estimate, shortest_m, longest_m)
     order, amplitude, prominence = dominant_polygon(estimate, params.max_order)
     return WheelCondition(
@@ -136,7 +106,7 @@ def wheel_condition(estimate, shortest_m: float, longest_m: Optional[float] = No
         flats=_flats(estimate, shortest_m, params))
 
 
-def _flats(estimate, shortest_m: float, params: ConditionParams) -> List[Flat]:
+def _flats(estimate, shortest_m: float, params: FlatParams) -> List[Flat]:
     """Return the tracker's flats where the estimate carries them, else the profile's dips."""
     found = getattr(estimate, 'flats', None)
-    return list(found) if found is not None else find_flats(estimate, shortest_m, params)
+    return list(found) if found is not None else wheel_flats(estimate, shortest_m, params)

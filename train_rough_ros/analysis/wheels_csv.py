@@ -24,6 +24,7 @@ from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 
+from ..io.csvio import read_rows
 from ..model.vehicle import rail_of_wheel
 from .spectra import format_wavelength
 from .wheel_condition import WheelCondition
@@ -103,9 +104,12 @@ def write_wheel_flats_csv(path, conditions: Sequence[Tuple[int, object, WheelCon
 
 
 def read_wheels_csv(path) -> List[Dict[str, object]]:
-    """Read ``wheels.csv`` (or ``wheel_flats.csv``) back: one dict per row, numbers as float."""
-    with open(Path(path), encoding='utf-8', newline='') as stream:
-        rows = list(csv.DictReader(stream))
+    """Read ``wheels.csv`` (or ``wheel_flats.csv``) back: one dict per row, numbers as float.
+
+    Through :func:`~train_rough_ros.io.csvio.read_rows`: a bad cell is a one-line error.
+    """
+    with open(Path(path), encoding='utf-8') as stream:
+        header = [name.strip() for name in stream.readline().split(',')]
     text = ('name', 'rail')
-    return [{k: (v if k in text else (float(v) if v != '' else float('nan')))
-             for k, v in row.items()} for row in rows]
+    return read_rows(path, required=('wheel',) + text,
+                     numeric=[name for name in header if name and name not in text])

@@ -189,7 +189,7 @@ class RunOutputs:
                 'polygon_amplitude_m': condition.polygon_amplitude_m
                 if condition.polygon_found else None,
                 'flats': len(condition.flats),
-                'bins_left_out_at_flat_strikes': int(getattr(estimate, 'masked_bins', 0)),
+                'bins_left_out_at_flat_strikes': int(estimate.masked_bins),
                 'worst_band_above_limit_db': _rounded(worst_excess_db(condition))}
         if self.wheels:
             out['rail_alerts_at_flat_strikes'] = self.withheld_at_flats

@@ -212,7 +212,7 @@ class LiveEstimator:
         return out
 
     def _wheels(self, bins: Dict[str, Bins], defects: List) -> Tuple[List, List]:
-        """Return the new wheel flats (``(wheel, FlatFound)``) and the rail defects not at them."""
+        """Return the new wheel flats (``(wheel, Flat)``) and the rail defects not at them."""
         ends = [float(b.chainage_m[-1]) for b in bins.values() if len(b.chainage_m)]
         flats = self.wheels.update(max(ends)) if ends else []
         kept = [d for d in defects if d.kind == 'void' or

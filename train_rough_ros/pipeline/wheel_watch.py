@@ -10,11 +10,10 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from ..analysis.wheel_condition import FlatFound, WheelCondition, wheel_condition
-from ..estimation.wheel_flats import (SAME_FLAT_M, STRIKE_AFTER_M, STRIKE_BEFORE_M,
-                                      circular_distance_m, strikes_only)
-__all__ = ['STRIKE_AFTER_M', 'STRIKE_BEFORE_M', 'SAME_FLAT_M', 'WheelWatch', 'at_flat_strike',
-           'strikes_only', 'wheel_conditions']
+from ..analysis.wheel_condition import WheelCondition, wheel_condition
+from ..estimation.wheel_flats import (circular_distance_m, Flat, SAME_FLAT_M, STRIKE_AFTER_M,
+                                      STRIKE_BEFORE_M)
+from ..model.vehicle import rail_of_wheel
 
 
 def wheel_conditions(estimator, shortest_m: float) -> List[Tuple[int, object, WheelCondition]]:
@@ -23,12 +22,9 @@ def wheel_conditions(estimator, shortest_m: float) -> List[Tuple[int, object, Wh
     ``shortest_m``: the estimate's shortest resolved wavelength (the band's short end).
     Empty without ``wheel_separation``.
     """
-    out = []
-    for wheel, estimate in sorted(estimator.wheel_estimates().items()):
-        condition = wheel_condition(estimate, shortest_m)
-        condition.flats = strikes_only(condition.flats, condition.circumference_m)
-        out.append((wheel, estimate, condition))
-    return out
+    # The flats come with their landings dropped (estimation.wheel_flats.strikes_only).
+    return [(wheel, estimate, wheel_condition(estimate, shortest_m))
+            for wheel, estimate in sorted(estimator.wheel_estimates().items())]
 
 
 class WheelWatch:
@@ -38,9 +34,9 @@ class WheelWatch:
         self.estimator, self.shortest_m, self.period_m = estimator, shortest_m, period_m
         self.conditions: List[Tuple[int, object, WheelCondition]] = []
         self._next_m: Optional[float] = None
-        self._known: List[Tuple[int, FlatFound]] = []
+        self._known: List[Tuple[int, Flat]] = []
 
-    def update(self, chainage_m: float) -> List[Tuple[int, FlatFound]]:
+    def update(self, chainage_m: float) -> List[Tuple[int, Flat]]:
         """Look again if ``period_m`` has passed since the last look; return new flats."""
         if not np.isfinite(chainage_m):
             return []
@@ -69,13 +65,12 @@ def at_flat_strike(chainage_m: float, rail: str, conditions) -> bool:
     left the flat's strikes out of the fusion (``masked_from_m``), the rail's other wheels
     gave the rail there: an alert there is the rail's.
     """
-    from ..model.vehicle import rail_of_wheel
     for wheel, _, condition in conditions:
         if rail_of_wheel(wheel) != rail:
             continue
         c_m = condition.circumference_m
         for flat in condition.flats:
-            if np.isfinite(getattr(flat, 'masked_from_m', np.nan)) and \
+            if np.isfinite(flat.masked_from_m) and \
                     chainage_m >= flat.masked_from_m:
                 continue
             after = (chainage_m - flat.chainage_m + STRIKE_BEFORE_M) % c_m - STRIKE_BEFORE_M

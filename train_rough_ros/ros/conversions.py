@@ -127,15 +127,15 @@ def wheel_flat_array(stamp, wheel_name: str, rail: str, flat, level: int) -> Dia
 
 def wheel_status(name: str, level: int, estimate, condition) -> DiagnosticStatus:
     """One wheel's condition (``/diagnostics``): circumference, polygon, flats, worst band."""
-    excess = condition.band_levels_db - condition.limit_db
-    excess = excess[condition.resolved & np.isfinite(excess)]
+    from ..analysis.wheels_csv import worst_excess_db
+    excess_db = worst_excess_db(condition)
     values = {'detected': bool(estimate.detected), 'circumference (m)': condition.circumference_m,
               'revolutions': float(estimate.revolutions),
               'polygon order': condition.polygon_order if condition.polygon_found else 'none',
               'polygon amplitude (m)': condition.polygon_amplitude_m
               if condition.polygon_found else 0.0,
               'flats': len(condition.flats),
-              'worst band above ISO 3095 (dB)': float(excess.max()) if len(excess) else 'n/a'}
+              'worst band above ISO 3095 (dB)': excess_db if np.isfinite(excess_db) else 'n/a'}
     message = (f'{len(condition.flats)} flat(s)' if condition.flats else
                f'polygon order {condition.polygon_order}' if condition.polygon_found else 'OK')
     return status(name, level, message, values)

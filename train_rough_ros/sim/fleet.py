@@ -137,15 +137,9 @@ class Grinding:
 
 
 @dataclass(frozen=True)
-class LineDefect:
+class LineDefect(Defect):
     """A defect of the line; with ``appears``, absent before it and then deepening."""
 
-    chainage_m: float
-    rail: str
-    kind: str
-    depth_m: float
-    length_m: float
-    peak: bool = False
     appears: Optional[datetime] = None
     depth_per_year_m: float = 0.0
 
