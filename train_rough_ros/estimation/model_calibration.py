@@ -63,6 +63,11 @@ STEP_GAIN = 0.95           # or below this x
 STEP_CHI2 = 20.0           # ... and the data term of J by this much (_clearly_better)
 MAX_EVALUATIONS = 60       # per start (each evaluation is one Jacobian too)
 INSEPARABLE = 0.8          # |correlation| above: the data fix only a combination
+# A fit of the given track type that moves no 1/3-octave band of the spectrum it fits by more
+# than this is not applied: below it the criterion's own bias is as large as the correction
+# (measured: the exact files on the one-sided layout, the contact fitted 1.7 % softer, which
+# moves the 10 cm band by 0.31 dB; on two-sided wheelsets the exact files stay exact).
+MATERIAL_DB = 0.5
 
 
 def fit_band_hz(fs_hz: float, cutoff_hz: Optional[float] = None) -> Tuple[float, float]:
@@ -129,6 +134,27 @@ class SpectralCriterion:
         """
         return {rail: [float(c) for c in _cubic(rows)[2]]
                 for rail, rows in self.rail_levels_db(vehicle, track).items()}
+
+    def band_change_db(self, model_a: Tuple[Vehicle, Optional[mdl.Track]],
+                       model_b: Tuple[Vehicle, Optional[mdl.Track]]) -> float:
+        """Largest change (dB) of a 1/3-octave level of the rails' spectra, ``a`` to ``b``.
+
+        The same data inverted through both models (:meth:`rail_levels_db`); the 1/12-octave
+        levels are averaged in power four at a time (``10 log10 mean 10^(L/10)``), per rail,
+        wheelset and speed: the change the calibration would make to the published bands.
+        """
+        levels_a, levels_b = self.rail_levels_db(*model_a), self.rail_levels_db(*model_b)
+        group = BANDS_PER_OCTAVE // 3
+        worst = 0.0
+        for rail, rows_a in levels_a.items():
+            for (_, y_a), (_, y_b) in zip(rows_a, levels_b[rail]):
+                n = len(y_a) // group * group
+                if n == 0:
+                    continue
+                power_a = np.mean(10.0 ** (y_a[:n].reshape(-1, group) / 10.0), axis=1)
+                power_b = np.mean(10.0 ** (y_b[:n].reshape(-1, group) / 10.0), axis=1)
+                worst = max(worst, float(np.max(np.abs(10.0 * np.log10(power_b / power_a)))))
+        return worst
 
     def scatter_db(self, vehicle: Vehicle, track: Optional[mdl.Track]) -> float:
         """RMS of :meth:`residuals_db` (dB): the criterion's value."""
@@ -431,9 +457,23 @@ def _guard(result: CalibrationResult) -> None:
             f'calibration: the accelerations stand only {result.snr_db:.0f} dB above the '
             f'sensors\' noise (need {MIN_SNR_DB:.0f} dB): the rail is too smooth (or the '
             'noise variance too high) to calibrate on; the given model is kept')
-    elif result.chosen.scatter_db >= result.scatter_given_db and (
-            (result.chosen.track is None) == (result.given_track is None)):
+    elif (result.chosen.track is None) == (result.given_track is None):
+        _keep_unless_material(result)
+
+
+def _keep_unless_material(result: CalibrationResult) -> None:
+    """Keep the given model (same track type) unless the fit beats it and matters."""
+    if result.chosen.scatter_db >= result.scatter_given_db:
         result.applied = False
         result.warnings.append(
             'calibration: no model fits the spectra clearly better than the given one: it is '
             'kept')
+        return
+    change_db = result.criterion.band_change_db(
+        (result.given_vehicle, result.given_track), (result.chosen.vehicle, result.chosen.track))
+    if change_db < MATERIAL_DB:
+        result.applied = False
+        result.warnings.append(
+            f'calibration: the fitted model would move no 1/3-octave band by more than '
+            f'{change_db:.2f} dB (below {MATERIAL_DB:g} dB, the criterion\'s own bias): the '
+            'given model is kept')
