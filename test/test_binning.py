@@ -59,11 +59,21 @@ def test_apply_bandpass_is_zero_phase_and_keeps_nan(taps):
     assert np.allclose(both[1], filtered, rtol=0, atol=1e-18, equal_nan=True)
 
 
+def _added_and_flushed(grid, x, r):
+    """The bins of one add and the flush after it, as (first, values)."""
+    first, values, _ = grid.add(x, r)
+    rest_first, rest, _ = grid.flush()
+    if len(rest):
+        assert rest_first == first + len(values)            # the held bins follow on
+    return first, np.concatenate([values, rest])
+
+
 def test_wheel_grid_interpolates_linearly_and_not_across_gaps():
     grid = WheelGrid(bin_m=0.1, origin_m=0.0, max_gap_m=0.5)
     x = np.array([0.05, 0.33, 0.71, 1.52, 1.64])             # 0.71 -> 1.52: a 0.81 m gap
     r = np.array([1.0, 3.0, -1.0, 5.0, 2.0])
-    first, values, _ = grid.add(x, r)
+    # Uneven spacing (no six evenly spaced samples about any bin): linear everywhere.
+    first, values = _added_and_flushed(grid, x, r)
     assert first == 1 and len(values) == 16                  # bins 0.1 .. 1.6
     between = {0: 1.0 + 2.0 * 0.05 / 0.28,                  # bin 0.1: 0.05 .. 0.33
                2: 1.0 + 2.0 * 0.25 / 0.28,                  # bin 0.3
@@ -75,9 +85,37 @@ def test_wheel_grid_interpolates_linearly_and_not_across_gaps():
     assert values[15] == pytest.approx(5.0 - 3.0 * (1.6 - 1.52) / 0.12)     # bin 1.6
 
 
+def test_wheel_grid_keeps_the_band_top_where_linear_interpolation_loses_it():
+    """7.94 cm roughness sampled every 2 cm (20 m/s at 1 kHz), binned at 1 cm.
+
+    Linear interpolation keeps (2 + cos wD) / 3 of the power on average: -1.8 dB here, the
+    band's top. Lanczos-3 keeps it within 0.2 dB, and a constant exactly.
+    """
+    t_s = np.arange(5000) / 1000.0
+    x = 20.0 * t_s + 0.3 * np.sin(t_s)                       # speed varying by 1.5 %
+    wavelength_m = 0.0794
+    profile = np.sin(2 * np.pi * x / wavelength_m)
+    levels_db = {}
+    for lanczos in (True, False):
+        grid = WheelGrid(bin_m=0.01, origin_m=0.0, max_gap_m=0.5, lanczos=lanczos)
+        first, values = _added_and_flushed(grid, x, profile)
+        inner = slice(50, -50)
+        truth = np.sin(2 * np.pi * 0.01 * np.arange(first, first + len(values)) / wavelength_m)
+        levels_db[lanczos] = 10 * np.log10(np.mean(values[inner] ** 2)
+                                           / np.mean(truth[inner] ** 2))
+        if lanczos:
+            assert np.sqrt(np.mean((values - truth)[inner] ** 2)) < 0.03
+    assert abs(levels_db[True]) < 0.2
+    assert levels_db[False] < -1.2
+    _, constant = _added_and_flushed(WheelGrid(0.01, 0.0, 0.5), x, np.full(len(x), 2.5))
+    assert constant == pytest.approx(2.5, abs=1e-12)
+
+
 def test_wheel_grid_sample_by_sample_equals_one_block():
     rng = np.random.default_rng(1)
-    x = np.cumsum(rng.uniform(0.001, 0.03, 3000))
+    # Evenly spaced samples (Lanczos) with a stretch of uneven ones (linear) in the middle.
+    x = np.cumsum(np.concatenate([np.full(1000, 0.021), rng.uniform(0.001, 0.03, 1000),
+                                  np.full(1000, 0.019)]))
     x[1500:] += 0.4                                          # one gap longer than max_gap_m
     r = rng.normal(size=len(x))
     r[[100, 700]] = np.nan                                   # invalid samples are skipped
@@ -88,6 +126,8 @@ def test_wheel_grid_sample_by_sample_equals_one_block():
         for a, b in pieces:
             first, values, _ = grid.add(x[a:b], r[a:b])
             out.update(zip(range(first, first + len(values)), values))
+        first, values, _ = grid.flush()
+        out.update(zip(range(first, first + len(values)), values))
         return out
     block = binned([(0, len(x))])
     single = binned([(i, i + 1) for i in range(len(x))])
@@ -101,11 +141,15 @@ def test_wheel_grid_sample_by_sample_equals_one_block():
 def test_wheel_grid_break_gap_and_backward_samples():
     grid = WheelGrid(bin_m=0.1, origin_m=0.0, max_gap_m=10.0)
     grid.add(np.array([0.0, 0.45]), np.array([0.0, 1.0]))
-    # A sample behind the last one is dropped; the grid goes on from 0.45.
+    # A sample behind the last one is dropped; the grid goes on from 0.45. Its last bins wait
+    # for samples beyond (the interpolation reads three each side): break_gap gives them.
     first, values, _ = grid.add(np.array([0.3, 0.65]), np.array([9.0, 2.0]))
-    assert first == 5 and values == pytest.approx([1.0 + (0.5 - 0.45) / 0.2, 1.0 + 0.15 / 0.2])
-    grid.break_gap()
-    first, values, _ = grid.add(np.array([2.05, 2.25]), np.array([4.0, 6.0]))
+    rest_first, rest, _ = grid.break_gap()
+    got = dict(zip(range(first, first + len(values)), values))
+    got.update(zip(range(rest_first, rest_first + len(rest)), rest))
+    assert sorted(got) == list(range(1, 7))
+    assert [got[5], got[6]] == pytest.approx([1.0 + (0.5 - 0.45) / 0.2, 1.0 + 0.15 / 0.2])
+    first, values = _added_and_flushed(grid, np.array([2.05, 2.25]), np.array([4.0, 6.0]))
     assert first == 21 and values == pytest.approx([4.5, 5.5])     # nothing from 0.65 on
 
 

@@ -78,9 +78,9 @@ def test_noise_floor_matches_white_noise_through_the_estimator():
     out = merge_bins(out, est.finish())
     x, r = out['left'].chainage_m, out['left'].roughness_m
     ok = np.isfinite(r) & (x > x[0] + 40) & (x < x[-1] - 20)
-    # Within 3 % (measured 1.1 %): the Monte Carlo's own spread (~1 %) and the
-    # interpolation's images, which sinc^4 leaves out. On a grid commensurate with the
-    # samples (exactly 20 m/s at 1 kHz on 1 cm) they add coherently: 3.5 % low there.
+    # Within 3 % (measured 1.1 %): the Monte Carlo's own spread (~1 %). On a grid
+    # commensurate with the samples (exactly 20 m/s at 1 kHz on 1 cm) the interpolation's
+    # images add coherently, not at random phases: 3.9 % low there.
     assert r[ok].std() == pytest.approx(predicted, rel=0.03)
     assert 0.2e-6 < predicted < 3e-6
 

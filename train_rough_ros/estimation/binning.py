@@ -1,8 +1,9 @@
 """From per-wheel roughness time series to fused, band-limited roughness per rail.
 
 1. Each wheel's samples ``(x_jk, r_jk)`` (chainage, roughness) are interpolated linearly onto
-   a uniform chainage grid (``bin_m``, default 1 cm); not across a gap longer than
-   ``max_gap_m``.
+   a uniform chainage grid (``bin_m``, default 1 cm) by Lanczos-3 interpolation in the sample
+   index (:func:`lanczos_weights`: linear interpolation read the band's top ~1 dB low); not
+   across a gap longer than ``max_gap_m``.
 2. The wheels on one rail run over the same profile: the fused raw value of a bin is the
    weighted mean of the wheels that have it, weights ``1 / var_j`` (the filter's input
    variance). A bin is final once every wheel on the rail is past it.
@@ -79,14 +80,89 @@ def apply_bandpass(profile_m: np.ndarray, taps: np.ndarray) -> np.ndarray:
     return np.where(valid, out, np.nan)
 
 
-class WheelGrid:
-    """One wheel's samples interpolated onto the chainage grid, as they arrive."""
+# Samples each side of a bin's interval that its interpolation reads (Lanczos-3: 6 taps).
+INTERP_HALF = 3
+# A stencil whose sample spacings differ more than this from its own interval's (a left-out
+# sample bridged inside it) falls back to linear interpolation.
+REGULAR_SPACING = 0.25
 
-    def __init__(self, bin_m: float, origin_m: float, max_gap_m: float):
+
+def lanczos_weights(t: np.ndarray) -> np.ndarray:
+    """Lanczos-3 weights (n, 6) of samples ``i-3 .. i+2`` for a point at ``x_{i-1} + t dx``.
+
+    ``L(d) = sinc(d) sinc(d / 3)`` for ``|d| < 3``, ``d`` the distance in samples, normalised
+    to sum 1 (a constant stays exact). The samples are uniform in time, so their fractional
+    index is the interval fraction ``t`` (chainage is locally linear in time). Linear
+    interpolation, which this replaces, attenuates a band by ``(2 + cos wD) / 3`` in power
+    averaged over the bins' phase (``D`` the sample spacing in chainage): -1.1 dB at 10 cm and
+    -1.8 dB at 7.9 cm at 20 m/s and 1 kHz, the band's top, and it showed as a -0.9..-1.4 dB
+    bias there with the exact model on every scenario. Lanczos-3 stays within 0.15 dB up to
+    ``wD = 0.6 pi`` (the band edge is at ``0.64 pi``: :data:`~train_rough_ros.model.
+    discretize.BAND_FRACTION_OF_FS`).
+    """
+    d = t[:, None] - np.arange(-INTERP_HALF + 1, INTERP_HALF + 1)[None, :]
+    w = np.sinc(d) * np.sinc(d / INTERP_HALF)
+    return w / np.sum(w, axis=1, keepdims=True)
+
+
+def interpolation_power(cycles_per_sample: np.ndarray) -> np.ndarray:
+    """Power response of the Lanczos-3 interpolation, averaged over the bins' phase.
+
+    The kernel ``sinc(d) sinc(d / 3)`` has the transform ``K(nu)``, a trapezoid: 1 up to
+    ``nu = 1/3`` cycle per sample, ``2 - 3 nu`` to 0 at ``2/3``; a bin at a random phase
+    between samples takes ``sum_m |K(nu + m)|^2`` (the images included), which for
+    ``0 <= nu <= 1/2`` is ``K(nu)^2 + K(1 - nu)^2``. (Linear interpolation's is
+    ``(2 + cos 2 pi nu) / 3``.)
+    """
+    nu = np.abs(np.asarray(cycles_per_sample, dtype=float))
+    main = np.clip(2.0 - 3.0 * nu, 0.0, 1.0)
+    image = np.clip(2.0 - 3.0 * np.abs(1.0 - nu), 0.0, 1.0)
+    return main ** 2 + image ** 2
+
+
+def interpolate_samples(grid: np.ndarray, x_m: np.ndarray, r_m: np.ndarray,
+                        lanczos: bool = True) -> np.ndarray:
+    """Values at ``grid`` of samples ``(x_m, r_m)`` (increasing, uniform in time).
+
+    Lanczos-3 (:func:`lanczos_weights`) where a bin's six samples exist and are evenly
+    spaced, linear elsewhere (the ends, a bridged sample; everywhere without ``lanczos``).
+    ``grid`` within ``x_m``'s range.
+    """
+    n = len(x_m)
+    i = np.clip(np.searchsorted(x_m, grid, side='left'), 1, n - 1)
+    dx = np.diff(x_m)
+    t = (grid - x_m[i - 1]) / dx[i - 1]
+    out = r_m[i - 1] + t * (r_m[i] - r_m[i - 1])
+    full = (i - INTERP_HALF >= 0) & (i + INTERP_HALF - 1 <= n - 1)
+    if not lanczos or not full.any():
+        return out
+    k = np.flatnonzero(full)
+    ik = i[k]
+    stencil = ik[:, None] + np.arange(-INTERP_HALF, INTERP_HALF)[None, :]
+    spacing = dx[stencil[:, :-1]]
+    regular = np.all(np.abs(spacing / dx[ik - 1][:, None] - 1.0) <= REGULAR_SPACING, axis=1)
+    k, stencil = k[regular], stencil[regular]
+    out[k] = np.sum(lanczos_weights(t[k]) * r_m[stencil], axis=1)
+    return out
+
+
+class WheelGrid:
+    """One wheel's samples interpolated onto the chainage grid, as they arrive.
+
+    A bin reads the three samples each side of its interval (:func:`interpolate_samples`), so
+    the bins of the last two intervals wait for the next samples (or :meth:`flush`); the
+    last ``2 * INTERP_HALF - 1`` samples are kept for that, and the bins do not depend on
+    how the samples were chunked. ``lanczos`` False: linear interpolation (the odometry
+    scale's profiles, :mod:`.chainage`).
+    """
+
+    def __init__(self, bin_m: float, origin_m: float, max_gap_m: float, lanczos: bool = True):
         self.bin_m, self.origin_m, self.max_gap_m = bin_m, origin_m, max_gap_m
-        self.last_x: Optional[float] = None
-        self.last_r = 0.0
-        self.last_flags = 0
+        self.lanczos = lanczos
+        # Samples at the end whose intervals' bins wait: their stencil reaches past the data.
+        self.hold = INTERP_HALF if lanczos else 1
+        self.tail: Optional[Tuple[np.ndarray, ...]] = None   # (x, r, flags, gaps) kept
+        self.next_bin: Optional[int] = None
         self.carry = 0              # flags of samples left out since the last one kept
 
     def add(self, x_m: np.ndarray, r_m: np.ndarray,
@@ -104,26 +180,39 @@ class WheelGrid:
         f, gaps, self.carry = quality.flags_of_gaps(r_m, flags, self.carry)
         keep = np.isfinite(r_m)
         x_m, r_m = x_m[keep], r_m[keep]
-        if self.last_x is not None:
-            x_m = np.concatenate([[self.last_x], x_m])
-            r_m = np.concatenate([[self.last_r], r_m])
-            f = np.concatenate([[self.last_flags], f]).astype(np.uint8)
-            gaps = np.concatenate([[0], gaps]).astype(np.uint8)
+        if self.tail is not None:
+            x_m, r_m, f, gaps = (np.concatenate([a, b]) for a, b in zip(
+                self.tail, (x_m, r_m, f, gaps)))
+            f, gaps = f.astype(np.uint8), gaps.astype(np.uint8)
+        if len(x_m):
+            forward = np.concatenate([[True], np.diff(x_m) > 0])
+            x_m, r_m, f, gaps = x_m[forward], r_m[forward], f[forward], gaps[forward]
+        return self._emit((x_m, r_m, f, gaps), len(x_m) - self.hold)
+
+    def flush(self) -> Tuple[int, np.ndarray, np.ndarray]:
+        """Return the bins still waiting for samples (the data end or break here)."""
+        if self.tail is None:
+            return 0, np.zeros(0), np.zeros(0, np.uint8)
+        out = self._emit(self.tail, len(self.tail[0]) - 1)
+        self.tail, self.next_bin = None, None
+        return out
+
+    def _emit(self, samples, last_sample: int) -> Tuple[int, np.ndarray, np.ndarray]:
+        """Bins from :attr:`next_bin` up to sample ``last_sample``; keep the tail."""
+        x_m, r_m, f, gaps = samples
+        self.tail = tuple(a[-(2 * INTERP_HALF - 1):] for a in samples)
         empty = np.zeros(0), np.zeros(0, np.uint8)
         if len(x_m) < 2:
-            if len(x_m):
-                self.last_x, self.last_r, self.last_flags = float(x_m[-1]), float(r_m[-1]), \
-                    int(f[-1])
-            return (0,) + empty
-        forward = np.concatenate([[True], np.diff(x_m) > 0])
-        x_m, r_m, f, gaps = x_m[forward], r_m[forward], f[forward], gaps[forward]
-        first = int(np.floor((x_m[0] - self.origin_m) / self.bin_m)) + 1
-        last = int(np.floor((x_m[-1] - self.origin_m) / self.bin_m))
-        self.last_x, self.last_r, self.last_flags = float(x_m[-1]), float(r_m[-1]), int(f[-1])
-        if last < first:
+            return (self.next_bin or 0,) + empty
+        if self.next_bin is None:
+            self.next_bin = int(np.floor((x_m[0] - self.origin_m) / self.bin_m)) + 1
+        first = self.next_bin
+        last = int(np.floor((x_m[max(last_sample, 0)] - self.origin_m) / self.bin_m))
+        if last_sample < 1 or last < first:
             return (first,) + empty
+        self.next_bin = last + 1
         grid = self.origin_m + self.bin_m * np.arange(first, last + 1)
-        values = np.interp(grid, x_m, r_m)
+        values = interpolate_samples(grid, x_m, r_m, self.lanczos)
         after = np.clip(np.searchsorted(x_m, grid, side='left'), 1, len(x_m) - 1)
         bin_flags = f[after - 1] | f[after] | gaps[after]
         # Bins strictly inside a sample interval longer than max_gap_m are not known (rare:
@@ -135,10 +224,13 @@ class WheelGrid:
             values[a:b] = np.nan
         return first, values, bin_flags
 
-    def break_gap(self) -> None:
-        """Do not interpolate between what came before and what comes next."""
-        self.last_x = None
+    def break_gap(self) -> Tuple[int, np.ndarray, np.ndarray]:
+        """Do not interpolate between what came before and what comes next.
+
+        Returns the bins that were waiting (:meth:`flush`).
+        """
         self.carry = 0
+        return self.flush()
 
 
 class RailFuser:
@@ -303,6 +395,10 @@ class ChainageBinner:
         self.bin_m, self.origin_m = bin_m, origin_m
         self.rails = rails_of_wheels(self.wheels)
         self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
+        # The grids hold their last samples' bins back (WheelGrid): a bin is final only up to
+        # the reference chainage of the last sample whose bins every grid has given.
+        self._recent_x_m = np.zeros(0)
+        self.emitted_x_m = -np.inf
         self.fusers = {rail: RailFuser(ws, weights, bin_m, origin_m, taps)
                        for rail, ws in self.rails.items()}
         # A wheel's bins at its flats' strikes are left out only where the rail has another
@@ -320,6 +416,10 @@ class ChainageBinner:
         are left out, their bins flagged :data:`quality.SPEED_BELOW_MINIMUM`.
         """
         slow = np.where(moving, 0, quality.SPEED_BELOW_MINIMUM).astype(np.uint8)
+        self._recent_x_m = np.concatenate([self._recent_x_m, x_m[np.isfinite(x_m)]])[
+            -INTERP_HALF:]
+        if len(self._recent_x_m) == INTERP_HALF:
+            self.emitted_x_m = float(self._recent_x_m[0])
         for i, w in enumerate(self.wheels):
             fuser = self.fusers[rail_of_wheel(w)]
             wheel_flags = slow if flags is None else flags[:, i] | slow
@@ -332,6 +432,9 @@ class ChainageBinner:
     def advance(self, latest_x_m: float) -> Dict[str, Bins]:
         """Return the bins final once the reference point has reached ``latest_x_m``."""
         out = {}
+        latest_x_m = min(latest_x_m, self.emitted_x_m)
+        if not np.isfinite(latest_x_m):         # too few samples yet for any bin
+            return out
         for rail, fuser in self.fusers.items():
             trailing = latest_x_m + min(self.offsets_m[w] for w in self.rails[rail])
             final_bin = int(np.floor((trailing - self.origin_m) / self.bin_m)) - 1
@@ -344,8 +447,19 @@ class ChainageBinner:
                 out[rail] = bins
         return out
 
+    def _flush_grids(self) -> None:
+        """Hand the bins the grids still wait with to the trackers and fusers."""
+        if len(self._recent_x_m):
+            self.emitted_x_m = float(self._recent_x_m[-1])
+        for w, grid in self.grids.items():
+            first, values, bin_flags = grid.flush()
+            if w in self.trackers and len(values):
+                first, values, bin_flags = self.trackers[w].add(first, values, bin_flags)
+            self.fusers[rail_of_wheel(w)].add(w, first, values, bin_flags)
+
     def flush(self) -> Dict[str, Bins]:
         """End of the data: every bin written is final; return what was still held."""
+        self._flush_grids()
         out = {}
         for w, tracker in self.trackers.items():
             first, values, flags = tracker.flush()
@@ -361,9 +475,14 @@ class ChainageBinner:
         """Do not interpolate any wheel across what comes next (a filter restart).
 
         The wheel trackers go on: a wheel's phase is its chainage, continuous across a gap.
+        The bins the grids were waiting with are handed on first.
         """
+        self._flush_grids()
         for grid in self.grids.values():
             grid.break_gap()
+        if len(self._recent_x_m):
+            self.emitted_x_m = float(self._recent_x_m[-1])
+        self._recent_x_m = np.zeros(0)
 
     def wheel_estimates(self) -> Dict[int, WheelEstimate]:
         """Each wheel's periodic part as learned so far (empty without separation)."""

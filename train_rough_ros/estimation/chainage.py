@@ -151,7 +151,11 @@ class ScaleStage:
         self.wheels, self.offsets_m = list(wheels), offsets_m
         self.bin_m, self.origin_m, self.taps, self.window_m = bin_m, origin_m, taps, window_m
         self.calibrator = ScaleCalibrator(offsets_m, rails, bin_m)
-        self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m) for w in self.wheels}
+        # Linear interpolation here: the lag's parabolic peak on the 1 cm grid was measured
+        # with it; the sharper Lanczos profiles pull that peak (on flexible_track the scale
+        # found went from 0.8e-5 to -1.9e-5, the truth 0, and the correlation 0.994 -> 0.987).
+        self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m, lanczos=False)
+                      for w in self.wheels}
         self.store = {w: GrowingGrid() for w in self.wheels}
         self.trailing_offset_m = min(offsets_m.values())
         self.window_start_m = start_m           # of the window calibrate() uses next
@@ -198,9 +202,10 @@ class ScaleStage:
         return estimate
 
     def break_gap(self) -> None:
-        """Do not interpolate across a filter restart."""
-        for grid in self.grids.values():
-            grid.break_gap()
+        """Do not interpolate across a filter restart (the grids' waiting bins are kept)."""
+        for w, grid in self.grids.items():
+            first, values, _ = grid.break_gap()
+            self.store[w].put(first, values)
 
 
 class GrowingGrid:

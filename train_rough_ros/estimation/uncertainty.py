@@ -5,19 +5,20 @@ The fused, band-limited roughness of a bin, ``r_hat = r + e``, is wrong by ``e =
 (a) ``e_n``, what the filter sees: the measurement noise ``v ~ N(0, R)`` through the
     steady-state DKF (``z_k = F z_{k-1} + H y_k``, :class:`~.dkf.SteadyStateDKF`), as the
     input-error spectrum of Maes et al. (2016, MSSP 75), then through what the estimator does
-    to each wheel's input: the drift high-pass, the linear interpolation onto the chainage
+    to each wheel's input: the drift high-pass, the Lanczos interpolation onto the chainage
     grid, the inverse-variance fusion of the rail's wheels and the spatial band-pass ``B``.
     With ``T(w) = [0 I] (I - F e^{-iw})^{-1} H`` (inputs from outputs) the input noise has the
     cross-spectral density ``Phi(w) = T(w) R T(w)^H`` per sample, and at the speed ``v``::
 
         var_n(v) = sum_jl a_j a_l  2/fs int_0^{fs/2} Re[Phi_jl(w) e^{i 2 pi f (o_l - o_j) / v}]
-                   |H_hp(f)|^2 sinc^4(f / fs) |B(f / v)|^2 df,     w = 2 pi f / fs,
+                   |H_hp(f)|^2 I(f / fs) |B(f / v)|^2 df,     w = 2 pi f / fs,
 
     ``a_j = w_j / sum w`` the fusion weights (``w_j = 1 / P_p,jj``, as :mod:`.binning`),
     ``o_j`` the wheels' offsets (two wheels see the same noise sample at chainages
-    ``o_l - o_j`` apart), ``sinc^2`` the linear interpolation's response. For the linear
+    ``o_l - o_j`` apart), ``I`` the interpolation's power response, its images included
+    (:func:`~.binning.interpolation_power`). For the linear
     filter at a constant speed it is within ~1 % of a Monte Carlo (``test/test_uncertainty.py``;
-    3.5 % low where the grid is commensurate with the samples, e.g. exactly 20 m/s at 1 kHz on
+    3.9 % low where the grid is commensurate with the samples, e.g. exactly 20 m/s at 1 kHz on
     1 cm bins, whose interpolation images add coherently); tabulated over speed, so the
     per-bin value follows the local speed.
 
@@ -48,6 +49,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from .binning import interpolation_power
 from .dsp import fft_convolve, firwin_bandpass
 
 DEFAULT_SPEEDS_MPS = np.geomspace(0.5, 100.0, 97)     # the noise table: 2.8 % steps in speed
@@ -120,9 +122,9 @@ class NoiseFloor:
             phi = input_noise_spectrum(F, H, n_state, r_mps2_sq, omega, inputs)
         a = np.asarray(weights, dtype=float)
         a = a / a.sum()
-        # One-sided density (2 / fs per sample) times df, the interpolation's sinc^4 and the
-        # drift high-pass: what multiplies |B(f / v)|^2 in the integral.
-        shaping = np.sinc(self.f_hz / fs_hz) ** 4 * (2.0 / fs_hz) * (fs_hz / (2 * n_freq))
+        # One-sided density (2 / fs per sample) times df, the interpolation's response and
+        # the drift high-pass: what multiplies |B(f / v)|^2 in the integral.
+        shaping = interpolation_power(self.f_hz / fs_hz) * (2.0 / fs_hz) * (fs_hz / (2 * n_freq))
         if drift_sos is not None:
             shaping = shaping * np.abs(_sos_response(drift_sos, omega)) ** 2
         self.diagonal = shaping * np.real(np.einsum('i,kii->k', a ** 2, phi))
