@@ -27,6 +27,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .dsp import fft_convolve, firwin_bandpass
+from ..jit import njit
 from . import quality
 from .wheels import WheelEstimate, WheelParams, WheelProfileTracker
 from ..model.vehicle import rail_of_wheel
@@ -121,29 +122,65 @@ def interpolation_power(cycles_per_sample: np.ndarray) -> np.ndarray:
 
 
 def interpolate_samples(grid: np.ndarray, x_m: np.ndarray, r_m: np.ndarray,
-                        lanczos: bool = True) -> np.ndarray:
-    """Values at ``grid`` of samples ``(x_m, r_m)`` (increasing, uniform in time).
+                        lanczos: bool = True, flags: Optional[np.ndarray] = None,
+                        gaps: Optional[np.ndarray] = None, max_gap_m: float = np.inf):
+    """Values (and flags) at ``grid`` (increasing) of samples ``(x_m, r_m)`` (increasing).
 
-    Lanczos-3 (:func:`lanczos_weights`) where a bin's six samples exist and are evenly
-    spaced, linear elsewhere (the ends, a bridged sample; everywhere without ``lanczos``).
-    ``grid`` within ``x_m``'s range.
+    The samples are uniform in time. Lanczos-3 (:func:`lanczos_weights`) where a bin's six
+    samples exist and are evenly spaced (within ``REGULAR_SPACING`` of its own interval),
+    linear elsewhere (the ends, a bridged sample; everywhere without ``lanczos``); NaN
+    strictly inside a sample interval longer than ``max_gap_m``. A bin's flags: its two
+    samples' ``flags`` and the second's ``gaps`` (:class:`WheelGrid`). ``grid`` within
+    ``x_m``'s range. Returns (values, flags).
     """
     n = len(x_m)
-    i = np.clip(np.searchsorted(x_m, grid, side='left'), 1, n - 1)
-    dx = np.diff(x_m)
-    t = (grid - x_m[i - 1]) / dx[i - 1]
-    out = r_m[i - 1] + t * (r_m[i] - r_m[i - 1])
-    full = (i - INTERP_HALF >= 0) & (i + INTERP_HALF - 1 <= n - 1)
-    if not lanczos or not full.any():
-        return out
-    k = np.flatnonzero(full)
-    ik = i[k]
-    stencil = ik[:, None] + np.arange(-INTERP_HALF, INTERP_HALF)[None, :]
-    spacing = dx[stencil[:, :-1]]
-    regular = np.all(np.abs(spacing / dx[ik - 1][:, None] - 1.0) <= REGULAR_SPACING, axis=1)
-    k, stencil = k[regular], stencil[regular]
-    out[k] = np.sum(lanczos_weights(t[k]) * r_m[stencil], axis=1)
-    return out
+    flags = np.zeros(n, np.uint8) if flags is None else flags
+    gaps = np.zeros(n, np.uint8) if gaps is None else gaps
+    out = np.empty(len(grid))
+    out_flags = np.empty(len(grid), np.uint8)
+    _interpolate(np.ascontiguousarray(grid, dtype=np.float64),
+                 np.ascontiguousarray(x_m, dtype=np.float64),
+                 np.ascontiguousarray(r_m, dtype=np.float64),
+                 np.ascontiguousarray(flags, dtype=np.uint8),
+                 np.ascontiguousarray(gaps, dtype=np.uint8), lanczos, float(max_gap_m),
+                 out, out_flags)
+    return out, out_flags
+
+
+@njit(cache=True, nogil=True)
+def _interpolate(grid, x_m, r_m, flags, gaps, lanczos, max_gap_m, out, out_flags):
+    """Run the loop of :func:`interpolate_samples` (one pass: both arrays increasing)."""
+    n = len(x_m)
+    half = INTERP_HALF
+    i = 1
+    for b in range(len(grid)):
+        g = grid[b]
+        while i < n - 1 and x_m[i] < g:
+            i += 1
+        out_flags[b] = flags[i - 1] | flags[i] | gaps[i]
+        dx = x_m[i] - x_m[i - 1]
+        if dx > max_gap_m and g < x_m[i]:
+            out[b] = np.nan         # a wheel left out for a while (rare)
+            continue
+        t = (g - x_m[i - 1]) / dx
+        regular = lanczos and i - half >= 0 and i + half - 1 <= n - 1
+        if regular:
+            for j in range(i - half, i + half - 1):
+                if abs((x_m[j + 1] - x_m[j]) / dx - 1.0) > REGULAR_SPACING:
+                    regular = False
+                    break
+        if not regular:
+            out[b] = r_m[i - 1] + t * (r_m[i] - r_m[i - 1])
+            continue
+        total = 0.0
+        norm = 0.0
+        for k in range(-half + 1, half + 1):
+            d = t - k
+            w = 1.0 if d == 0.0 else (np.sin(np.pi * d) * np.sin(np.pi * d / half)
+                                      / (np.pi * np.pi * d * d / half))
+            total += w * r_m[i - 1 + k]
+            norm += w
+        out[b] = total / norm
 
 
 class WheelGrid:
@@ -181,10 +218,11 @@ class WheelGrid:
         keep = np.isfinite(r_m)
         x_m, r_m = x_m[keep], r_m[keep]
         if self.tail is not None:
-            x_m, r_m, f, gaps = (np.concatenate([a, b]) for a, b in zip(
-                self.tail, (x_m, r_m, f, gaps)))
-            f, gaps = f.astype(np.uint8), gaps.astype(np.uint8)
-        if len(x_m):
+            tx, tr, tf, tg = self.tail
+            x_m, r_m = np.concatenate([tx, x_m]), np.concatenate([tr, r_m])
+            f = np.concatenate([tf, f]).astype(np.uint8)
+            gaps = np.concatenate([tg, gaps]).astype(np.uint8)
+        if len(x_m) > 1 and not np.all(x_m[1:] > x_m[:-1]):
             forward = np.concatenate([[True], np.diff(x_m) > 0])
             x_m, r_m, f, gaps = x_m[forward], r_m[forward], f[forward], gaps[forward]
         return self._emit((x_m, r_m, f, gaps), len(x_m) - self.hold)
@@ -212,16 +250,8 @@ class WheelGrid:
             return (first,) + empty
         self.next_bin = last + 1
         grid = self.origin_m + self.bin_m * np.arange(first, last + 1)
-        values = interpolate_samples(grid, x_m, r_m, self.lanczos)
-        after = np.clip(np.searchsorted(x_m, grid, side='left'), 1, len(x_m) - 1)
-        bin_flags = f[after - 1] | f[after] | gaps[after]
-        # Bins strictly inside a sample interval longer than max_gap_m are not known (rare:
-        # a wheel left out for a while); finding them this way costs nothing when there are none.
-        wide = np.flatnonzero(np.diff(x_m) > self.max_gap_m)
-        starts = np.searchsorted(grid, x_m[wide], side='right')
-        stops = np.searchsorted(grid, x_m[wide + 1], side='left')
-        for a, b in zip(starts, stops):
-            values[a:b] = np.nan
+        values, bin_flags = interpolate_samples(grid, x_m, r_m, self.lanczos, f, gaps,
+                                                self.max_gap_m)
         return first, values, bin_flags
 
     def break_gap(self) -> Tuple[int, np.ndarray, np.ndarray]:
