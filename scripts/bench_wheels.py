@@ -12,10 +12,14 @@ twins (the study's layout), ``wheel_flats`` (flats of 50 mm on w3_left and 35 mm
 w4_right) and ``default`` (round wheels: nothing may change).
 
 How to read the table. "worst band": the largest 1/3-octave level error of the rails against
-the rail truth (defect zones bridged, ``summary.json: accuracy``); "welds", "squats": recall,
+the rail truth (defect zones bridged, ``summary.json: accuracy``: every bin); "valid": the same
+over the valid bins (``accuracy_valid``), as ``sections.csv`` publishes the levels, and the
+smallest share of a rail's bins that is valid; "welds", "squats": recall,
 "FA/km" false rail alerts per km (``defect_accuracy``); "C error": the largest circumference
 error of the instrumented wheels (%); "order 18": whether w2_left's polygon was found;
-"wheel bands": the largest wheel band error from 50 to 16 cm (dB); "flats": true flats
+"wheel bands": the largest wheel band error (dB) over the bands shorter than 1 m (the longer
+orders hold the filter's drift and are not subtracted) that the data resolve (``wheels.csv``
+gives a level only where the band stands 12 dB above its noise); "flats": true flats
 found / missed / false; "RT": the offline realtime factor.
 """
 import argparse
@@ -47,19 +51,24 @@ NOTES = [
     '  4/4 (3/4 without) on 8 sensors; 1.15 dB (2.7 without) on 4; circumferences within',
     '  0.02 %; order 18 found on w2_left in every scenario. Round wheels (`default`): bands as',
     '  "off" (0.63 against 0.62 dB).',
-    '- At 30 m/s the worst band is 20 cm (150 Hz, the wheelset-on-contact resonance): +2.04 dB',
-    '  with 8 sensors (+2.41 without; bar 2), 1.77 with 4 (bar 3). The false alarms at 30 m/s',
+    '- At 30 m/s the worst band over every bin is 20 cm (150 Hz, the wheelset-on-contact',
+    '  resonance): +2.04 dB with 8 sensors (+2.41 without; bar 2), 1.77 with 4 (bar 3). It is',
+    '  the wheel flights\' (11 % of the rail flagged wheel_flight there): over the valid bins,',
+    '  which the section levels use, 0.65 dB (8) and 0.83 dB (4). The false alarms at 30 m/s',
     '  were wheel flights read as short rises (the detector takes a rise shorter than 0.25 m',
     '  for a flight): 0 per km.',
-    '- Wheel bands: within ~2 dB from 50 to 16 cm at 20 m/s; at 30 m/s up to 4.0 dB (8) and',
-    '  3.1 dB (4 sensors; bar 3): single harmonics of weak orders, scattered +-3 dB about the',
-    '  truth. The longest wheel bands (orders 1-3) hold the filter\'s drift: not subtracted,',
-    '  not to be trusted.',
+    '- Wheel bands (those shorter than 1 m that the data resolve, 12 dB above their noise):',
+    '  within 1.5 dB at 30 m/s (only 3 bands per wheel resolved there, against ~10 at 20 m/s)',
+    '  and within 2 dB at 20 m/s but for one: the 8 cm band of w2_left, +3.6 dB, order 36, the',
+    '  second harmonic of its order-18 polygon (both layouts), which the nonlinear contact makes',
+    '  and the linear filter reads as the wheel\'s. The longest wheel bands (orders 1-3) hold the',
+    '  filter\'s drift: not subtracted, not to be trusted.',
     '- Flats on rigid track (`wheel_flats`): both found on the right wheel, none false on any',
     '  scenario (42 km of wheel run in all). The 50 mm flat throws its wheel every revolution,',
     '  the 35 mm one in 45 % of them: the 35 mm flat is found by these periodic flights (its',
     '  dip is lost in the tread roughness). Depths read from the dip under-read a flat that',
-    '  throws the wheel: the linear contact does not hold in flight. Their wheels\' bins from',
+    '  throws the wheel: the linear contact does not hold in flight (nor do those wheels\'',
+    '  band levels: up to 10 dB off). Their wheels\' bins from',
     '  -0.15 to +1.25 m about each strike are left out of the fusion: the left rail\'s worst',
     '  band 10.8 -> 3.9 dB (7.9 cm; the flats\' bounces go on past the left-out stretch), welds',
     '  1.0. Open: 1.6 false rail alerts per km (bar 0.2). Both lie in stretches flagged',
@@ -71,7 +80,13 @@ NOTES = [
     '- Cost: the trackers ~0.5 us per bin and wheel; RT in the table was measured beside',
     '  another benchmark on this 2-core machine (compare the rows with each other only).',
 ]
-MID_BANDS = ('L_50cm_db', 'L_40cm_db', 'L_31.5cm_db', 'L_25cm_db', 'L_20cm_db', 'L_16cm_db')
+LONGEST_WHEEL_BAND_M = 1.0     # longer wheel bands: the drift's (not subtracted)
+
+
+def _band_m(label: str) -> float:
+    """Centre (m) of a ``wheels.csv`` band column: ``L_31.5cm_db`` -> 0.315."""
+    text = label[2:-3]
+    return float(text[:-2]) / 100 if text.endswith('cm') else float(text[:-1])
 
 
 def _bag(name: str, work: Path) -> Path:
@@ -89,7 +104,12 @@ def _bag(name: str, work: Path) -> Path:
 def _row(name: str, mode: str, summary: dict) -> list:
     acc, det = summary['accuracy'], summary['defect_accuracy']
     worst = max(acc[r]['max_abs_level_error_db'] for r in acc)
-    cells = [name, mode, f'{worst:.2f}', f"{det.get('weld_recall', float('nan')):.2f}",
+    valid = summary.get('accuracy_valid', {})
+    worst_valid = max((valid[r]['max_abs_level_error_db'] for r in valid), default=float('nan'))
+    share = min((q['valid_fraction'] for q in summary.get('quality', {}).values()),
+                default=float('nan'))
+    cells = [name, mode, f'{worst:.2f}', f'{worst_valid:.2f} ({100 * share:.0f} %)',
+             f"{det.get('weld_recall', float('nan')):.2f}",
              f"{det.get('squat_recall', float('nan')):.2f}",
              f"{det.get('false_alarms_per_km', float('nan')):.2f}"]
     wheels = summary.get('wheel_accuracy')
@@ -98,7 +118,8 @@ def _row(name: str, mode: str, summary: dict) -> list:
     per = wheels['wheels']
     c_err = max(abs(w['circumference_error_pct']) for w in per.values())
     w2 = per.get('w2_left', {})
-    mid = [abs(e) for w in per.values() for b, e in w['band_error_db'].items() if b in MID_BANDS]
+    mid = [abs(e) for w in per.values() for b, e in w['band_error_db'].items()
+           if _band_m(b) < LONGEST_WHEEL_BAND_M]
     found = sum(w['flats_found'] for w in per.values())
     return cells + [f'{c_err:.3f}', 'yes' if w2.get('polygon_order') == 18 else 'no',
                     f'{max(mid):.2f}' if mid else '-',
@@ -127,10 +148,10 @@ def main(argv=None) -> int:
                 rows.append(_row(name, mode, summary))
                 print(json.dumps(rows[-1]), file=sys.stderr)
         except Exception as exc:        # a failing scenario is a row, the others go on
-            rows.append([name, 'error', error_line(exc, args.work)] + ['-'] * 8)
-    header = ['scenario', 'separation', 'worst band (dB)', 'welds', 'squats', 'FA/km',
-              'C error (%)', 'order 18', 'wheel bands 50-16 cm (dB)', 'flats ok/missed/false',
-              'RT']
+            rows.append([name, 'error', error_line(exc, args.work)] + ['-'] * 9)
+    header = ['scenario', 'separation', 'worst band (dB)', 'valid: worst band (share)', 'welds',
+              'squats', 'FA/km', 'C error (%)', 'order 18', 'wheel bands < 1 m (dB)',
+              'flats ok/missed/false', 'RT']
     text = document_head('Wheel / rail separation (issue #16)',
                          command_line('bench_wheels.py', argv), code_state())
     text += ['How to read it: see the docstring of `scripts/bench_wheels.py`.', '']

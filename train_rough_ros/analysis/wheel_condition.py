@@ -7,7 +7,12 @@ circumference ``C``, wavelength ``C / k``, sinusoid amplitude ``a_k`` with noise
   removed, at least 0); a 1/3-octave band's level is ``10 lg(sum / r_0^2)`` (dB re 1 um, as
   the rail's, :mod:`.spectra`) over the harmonics inside it, against the ISO 3095 reference
   as the wheel limit. Resolved: bands between ``shortest_m`` (the estimate's short end,
-  ``2 v / fs``) and ``longest_m`` (default ``C``) that hold a harmonic; NaN elsewhere.
+  ``2 v / fs``) and ``longest_m`` (default ``C``) that hold a harmonic and stand at least
+  :data:`MIN_BAND_SNR_DB` above the noise on their harmonics; NaN elsewhere. A harmonic of
+  amplitude ``a`` under noise ``s`` reads its power ``a^2`` with a relative spread of about
+  ``sqrt(2) s / a``, ``6.1 s / a`` dB: at 12 dB (``s / a = 0.25``) 1.5 dB, so that a band's
+  level is good to ~3 dB at two spreads; a weaker band is the noise's, not the wheel's
+  (measured at 30 m/s: single weak orders off by 4-7 dB either way).
 - **Polygon.** The order ``1..max_order`` standing out most from the tread roughness's
   continuum: the largest prominence, the noise-corrected amplitude over a power law fitted
   to the orders' amplitudes (the continuum itself rises to the low orders, so the largest
@@ -27,6 +32,9 @@ import numpy as np
 from .spectra import R0_M, band_edges_m, iso3095_level_db, third_octave_centres_m
 from ..estimation.wheel_flats import (Flat, FlatParams, harmonic_power_m2, prominences,
                                       wheel_flats)
+
+
+MIN_BAND_SNR_DB = 12.0        # a band's harmonics this far above their noise: resolved
 
 
 @dataclass
@@ -61,11 +69,13 @@ def band_levels(estimate, shortest_m: float, longest_m: Optional[float] = None):
     resolved = np.zeros(len(centres), bool)
     for i, (lo, hi) in enumerate(zip(short_edge, long_edge)):
         inside = (k > 0) & (wavelength >= lo) & (wavelength < hi)
-        resolved[i] = inside.any() and lo >= shortest_m * 0.999 and centres[i] <= longest_m
+        if not (inside.any() and lo >= shortest_m * 0.999 and centres[i] <= longest_m):
+            continue
+        total, spread = power[inside].sum(), noise[inside].sum()
+        noise_db[i] = 10 * np.log10(max(spread, 1e-30) / R0_M ** 2)
+        resolved[i] = total > 0 and total >= 10 ** (MIN_BAND_SNR_DB / 10) * spread
         if resolved[i]:
-            total = power[inside].sum()
-            levels[i] = 10 * np.log10(total / R0_M ** 2) if total > 0 else np.nan
-            noise_db[i] = 10 * np.log10(max(noise[inside].sum(), 1e-30) / R0_M ** 2)
+            levels[i] = 10 * np.log10(total / R0_M ** 2)
     return centres, levels, noise_db, resolved
 
 
