@@ -353,18 +353,14 @@ def test_a_simulated_fleet_end_to_end(tmp_path):
 
 def check_fleet_numbers(numbers):
     """Assert the acceptance numbers (the e2e test; also run on a kept fleet by hand)."""
-    # Against the odometry's truth (where each bin's label truly is): the increasing runs
-    # within 2 cm (median) and 5 cm (95 %); the decreasing ones 4-5 cm off as a constant
-    # (measured -3.8 to -4.8 cm, the same at both ends of a run): what the roughness
-    # correlation aligns is the estimate, which lies ~2 cm along the direction of travel
-    # from the odometry's label, so reversed runs meet the reference's estimate 2 x 2 cm
-    # from the label's truth. Less that constant, they are within the same bounds.
+    # Against the odometry's truth (where each bin's label truly is), every run, both ways:
+    # within 2 cm (median) and 5 cm (95 %). (Before the short-wavelength refinement the
+    # decreasing runs sat 4-5 cm off: the filter's drift high-pass leads the long
+    # wavelengths along the direction of travel; measured on `year` now 0.07 / 0.10 cm.)
+    errors = np.abs(np.concatenate(list(numbers['errors_m'].values())))
+    assert np.median(errors) <= 0.02 and np.percentile(errors, 95) <= 0.05
     for direction, errors in numbers['errors_m'].items():
-        if direction == 'decreasing':
-            assert abs(np.median(errors)) < 0.06
-            errors = errors - np.median(errors)
-        errors = np.abs(errors)
-        assert np.median(errors) <= 0.02 and np.percentile(errors, 95) <= 0.05, direction
+        assert np.percentile(np.abs(errors), 95) <= 0.05, direction
     trends, to_reference = numbers['trends'], numbers['to_reference']
     growth = numbers['growth']
     lo, hi = to_reference(float(growth['from_m'])), to_reference(float(growth['to_m']))

@@ -9,6 +9,14 @@ A straight line through the windows' offsets, ``offset(x) = offset_m + drift * (
 is the run's start offset and odometry drift; the RMS of the windows about it is the
 residual misalignment.
 
+The fit is made twice: on the profiles as stored (the search of +-50 m), then, about that
+fit, on the profiles high-passed at :data:`FINE_LONGEST_M` (+-:data:`FINE_SHIFT_M`). The
+estimate is not a pure delay of the rail: the filter's causal drift high-pass (1 Hz) leads
+the long wavelengths by ``sqrt(2) f_c lambda^2 / (2 pi v)`` in chainage, in the direction of
+travel (10 cm at 3 m, 0.3 cm at 50 cm at 20 m/s), and the long wavelengths carry most of a
+profile's power: runs in opposite directions met the reference 4.3 cm apart (``year``
+fleet, the increasing ones 0.4). Below 50 cm the lead is a few millimetres.
+
 A run's *nominal* line chainage is its chainage as processed, ``x``, for a run in the
 increasing direction, and ``2 x0 - x`` (``x0`` its start chainage) in the decreasing one,
 where the run's left rail is the line's right. The store holds the nominal line chainage
@@ -30,6 +38,14 @@ WINDOW_M = 200.0
 MAX_SHIFT_M = 50.0            # two starts +-20 m apart, and the drift over 2 km
 GRID_M = 0.01                 # the bins' 1 cm
 MIN_PEAK = 0.3                # a window whose best normalized correlation is lower: not used
+FINE_LONGEST_M = 0.5          # the refinement correlates the wavelengths below this
+FINE_SHIFTEST_M = 0.03        # ... and above this (3 bins)
+FINE_SHIFT_M = 0.3            # its search about the first fit
+# A refinement window counts only with a clear peak: a run binned with a wrong odometry scale
+# (0.5 %, no calibration) fuses its wheels' copies of the rail centimetres apart, which smears
+# the short wavelengths and lets the peak lock onto one copy, 2 cm off (measured: peaks
+# 0.72-0.74 there, 0.98-0.99 on the calibrated runs of the ``year`` fleet).
+FINE_MIN_PEAK = 0.85
 RAIL_SWAP = {'left': 'right', 'right': 'left'}
 
 
@@ -127,10 +143,12 @@ def _slice(values: np.ndarray, start: int, n: int) -> np.ndarray:
     return out
 
 
-def _fit(reference, run, start_m: float, window_m: float, max_shift_m: float, drift: float):
+def _fit(reference, run, start_m: float, window_m: float, max_shift_m: float, drift: float,
+         min_peak: float = MIN_PEAK):
     """Windows of ``run`` stretched by ``1 + drift`` about ``start_m``: line fit, windows.
 
-    Returns (offset, drift, centres, offsets) in the run's unstretched chainage, or None.
+    Returns (offset, drift, centres, offsets) in the run's unstretched chainage, or None
+    (no window whose peak reaches ``min_peak``).
     """
     run0, own = run
     if drift:
@@ -140,7 +158,7 @@ def _fit(reference, run, start_m: float, window_m: float, max_shift_m: float, dr
         seen = start_m + (x - start_m) / (1.0 + drift)      # where the stretched grid reads
         own = {k: np.interp(seen, x, v) for k, v in own.items()}
     windows = [w for w in window_offsets(reference, (run0, own), window_m, max_shift_m)
-               if w[2] >= MIN_PEAK]
+               if w[2] >= min_peak]
     if not windows:
         return None
     stretched, offsets = (np.array([w[i] for w in windows]) for i in (0, 1))
@@ -157,17 +175,44 @@ def align(reference, run, start_m: float, window_m: float = WINDOW_M,
           max_shift_m: float = MAX_SHIFT_M) -> Optional[Alignment]:
     """Fit the offset and drift of ``run`` to ``reference`` (:func:`profiles`); None: no fit.
 
-    Twice: the second time with the run's windows stretched by the first fit's drift.
+    Twice: the second time with the run's windows stretched by the first fit's drift; then
+    refined on the short wavelengths about that fit (module docstring), where it finds one.
     """
     fit = _fit(reference, run, start_m, window_m, max_shift_m, 0.0)
     if fit is not None and fit[1]:
         fit = _fit(reference, run, start_m, window_m, max_shift_m, fit[1]) or fit
     if fit is None:
         return None
+    fit = _refined(reference, run, start_m, window_m, fit) or fit
     offset, drift, centres, offsets = fit
     residual = offsets - (offset + drift * (centres - start_m))
     return Alignment(offset, drift, float(np.sqrt(np.mean(residual ** 2))), len(centres),
                      centres, offsets)
+
+
+def _short(profile):
+    """Return a :func:`profiles` result high-passed to the wavelengths the refinement uses."""
+    from ..estimation.binning import apply_bandpass, bandpass_taps
+    x0, rails = profile
+    taps = bandpass_taps(GRID_M, FINE_LONGEST_M, FINE_SHIFTEST_M)
+    return x0, {name: apply_bandpass(values, taps) for name, values in rails.items()}
+
+
+def _refined(reference, run, start_m: float, window_m: float, fit):
+    """Redo the fit ``(offset, drift, centres, offsets)`` on the short wavelengths.
+
+    The run is shifted by the first fit's offset and searched +-``FINE_SHIFT_M`` about it;
+    None (the first fit stands) unless at least half the first fit's windows peak clearly
+    (``FINE_MIN_PEAK``).
+    """
+    offset, drift = fit[0], fit[1]
+    run0, own = _short(run)
+    fine = _fit(_short(reference), (run0 + offset, own), start_m + offset, window_m,
+                FINE_SHIFT_M, drift, FINE_MIN_PEAK)
+    if fine is None or 2 * len(fine[2]) < len(fit[2]):
+        return None
+    extra, drift, centres, offsets = fine
+    return offset + extra, drift, centres - offset, offsets + offset
 
 
 def aligned_chainage(nominal_m, run: Dict):
