@@ -15,7 +15,9 @@ correlation, 1/3-octave level errors with the defect zones bridged). Runs:
 
 How to read the table. "contact lost" is the share of wheel-distance the truth has a wheel
 off the rail (``truth/contact_loss.csv``, all eight wheels, 50 m from either end). "worst"
-is the largest |level error| over the bands of the instrumented rail(s), with its band.
+is the largest |level error| over the bands of the instrumented rail(s), with its band, over
+every bin; "valid" the same over the valid bins (``accuracy_valid``: the wheel flights and the
+start-up flagged out, as ``sections.csv`` publishes the levels) and the share valid.
 "other rail" is what the uninstrumented rail is predicted to add to the band where it adds
 most, ``10 log10(1 + leak)`` with the leak of :func:`~train_rough_ros.model.discretize.
 uninstrumented_leak` averaged over the band and the run's speeds (both rails alike in
@@ -79,10 +81,16 @@ no Hertz curvature). Seed 1, 1 km, odometry 0.3 % long.
    ``calibration: auto`` finds the softer equivalent contact (Hertz x0.86 at 0 dB: +4.90 ->
    +1.97 dB) but costs -2.5 dB at 12.5 cm at -3 dB; no fixed Hertz scale helps both speeds
    (x0.9: study_layout_fast +1.54, seed_study +3.56).
-3. Not the cause (study_layout_fast, worst band +2.47 dB): Q_p 1e-12 .. 3e-11 (+2.46 ..
-   +2.47; lower loses the long wavelengths), R x10 (+2.46), no delay correction (+2.45), the
-   band edge at 12 cm instead of 9.4 cm (+2.53), an anti-alias cut-off of 300 Hz (+2.54),
-   plain Tustin (+3.96).
+Since 9016fff the bins are Lanczos-interpolated: linear interpolation had read the 20 cm band
+0.6-0.9 dB low at 25-30 m/s (3 cm between samples), which hid that much of the flights' excess
+(every bin: study_layout_fast +1.9 -> +2.5 dB, seed 2 +2.5 -> +3.4 dB; the valid bins, the
+flights flagged out: +1.1 and +1.4 dB), and had read seed_study's and default's 7.9-10 cm
+bands ~1 dB low (now within 0.7 dB).
+
+3. Not the cause (study_layout_fast, worst band +2.47 dB, before 9016fff): Q_p 1e-12 ..
+   3e-11 (+2.46 .. +2.47; lower loses the long wavelengths), R x10 (+2.46), no delay
+   correction (+2.45), the band edge at 12 cm instead of 9.4 cm (+2.53), an anti-alias
+   cut-off of 300 Hz (+2.54), plain Tustin (+3.96).
 '''
 
 
@@ -161,7 +169,7 @@ def predicted_leak_db(scenario, vehicle_path: Path, bands_m) -> Optional[np.ndar
 def _row(name: str, scenario, vehicle_path: Path, bag: Path, summary: Dict) -> List[str]:
     accuracy = summary.get('accuracy', {})
     rails = [rail for rail in ('left', 'right') if rail in accuracy]
-    worst, corr, shown = [], [], []
+    worst, worst_valid, corr, shown = [], [], [], []
     for rail in rails:
         acc = accuracy[rail]
         bands = np.asarray(acc['bands_m'])
@@ -169,6 +177,11 @@ def _row(name: str, scenario, vehicle_path: Path, bag: Path, summary: Dict) -> L
         i = int(np.argmax(np.abs(errors)))
         worst.append(f'{rail[0].upper()} {errors[i]:+.2f} at {100 * bands[i]:.1f} cm')
         corr.append(f'{rail[0].upper()} {acc["correlation"]:.3f}')
+        valid = summary.get('accuracy_valid', {}).get(rail)
+        share = summary.get('quality', {}).get(rail, {}).get('valid_fraction')
+        if valid and share is not None:
+            worst_valid.append(f"{rail[0].upper()} {valid['max_abs_level_error_db']:.2f} "
+                               f'({100 * share:.0f} %)')
         cells = []
         for band in BANDS_SHOWN_M:
             j = np.flatnonzero(np.isclose(bands, band, rtol=0.03))
@@ -186,7 +199,7 @@ def _row(name: str, scenario, vehicle_path: Path, bag: Path, summary: Dict) -> L
         f'{speed.speed_mps:g}-{speed.end_speed_mps:g}'
     return [name, str(summary.get('sensors', '?')), speeds, f'{scenario.level_offset_db:g}',
             f'{contact_lost_percent(bag, scenario.length_m):.2f} %', '<br>'.join(corr),
-            '<br>'.join(worst), '<br>'.join(shown), other]
+            '<br>'.join(worst), '<br>'.join(worst_valid) or '-', '<br>'.join(shown), other]
 
 
 def main(argv=None) -> int:
@@ -206,10 +219,10 @@ def main(argv=None) -> int:
             rows.append(_row(name, replace(scenario), vehicle_path, folder / 'bag', summary))
         except (subprocess.CalledProcessError, OSError, ValueError, KeyError) as exc:
             detail = getattr(exc, 'stderr', '') or ''
-            rows.append([name] + ['-'] * 7 + [error_line(exc, args.work) + (
+            rows.append([name] + ['-'] * 8 + [error_line(exc, args.work) + (
                 f' ({detail.strip().splitlines()[-1]})' if detail.strip() else '')])
     header = ['run', 'sensors', 'speed (m/s)', 'ISO 3095 offset (dB)', 'contact lost',
-              'correlation', 'worst band (dB)',
+              'correlation', 'worst band (dB)', 'valid: worst band (share)',
               'band errors (dB) at ' + ' / '.join(f'{100 * b:g}' for b in BANDS_SHOWN_M) + ' cm',
               'other rail (predicted)']
     lines = document_head('The seed study\'s layout at speed (issue 13, item 4)',
