@@ -141,3 +141,37 @@ def test_too_smooth_a_rail_keeps_the_given_model(runs):
     assert not result.applied
     assert any('too smooth' in w for w in result.warnings)
     assert result.vehicle == wrong
+
+
+def _model_spectra(vehicle, f_hz, speed_mps=20.0):
+    """Each wheelset's sensor cross-spectra for a smooth rail (power law), through the model."""
+    from train_rough_ros.estimation.spectral import CrossSpectra
+    from train_rough_ros.model.response import wheelset_inputs
+    H = acceleration_frf(mdl.reduced_model(mdl.full_model(vehicle, None)), f_hz)
+    rail_psd = 1e-9 * (f_hz / 10.0) ** -3.0            # m^2/Hz, both rails alike, independent
+    out = []
+    for wheelset in sorted({s.wheelset for s in vehicle.sensors}):
+        sensors = tuple(i for i, s in enumerate(vehicle.sensors) if s.wheelset == wheelset)
+        Hg = H[:, list(sensors)][:, :, wheelset_inputs(wheelset)]
+        S = np.einsum('fiw,f,fjw->fij', Hg, rail_psd, Hg.conj())
+        out.append(CrossSpectra(sensors, speed_mps, S, used=40, trimmed=0))
+    return out
+
+
+def test_a_fit_that_moves_no_band_by_half_a_db_is_not_applied(coach):
+    """The given model (Hertz x1.01 against the spectra's x1) is kept: the fit would move the
+    bands by less than MATERIAL_DB; given x1.25 it is corrected, and moves them by more."""
+    from train_rough_ros.estimation import model_calibration as mc
+    f_hz = np.linspace(10.0, 300.0, 600)
+    spectra = _model_spectra(coach, f_hz)
+    near, _ = adjusted(coach, None, {HERTZ: 1.01})
+    kept = mc.calibrate(spectra, f_hz, near, None, track_choice='rigid')
+    if kept.chosen.scatter_db < kept.scatter_given_db:       # the fit did find the 1 %
+        change = kept.criterion.band_change_db((near, None), (kept.chosen.vehicle, None))
+        assert change < mc.MATERIAL_DB
+    assert not kept.applied and kept.vehicle is near
+    far, _ = adjusted(coach, None, {HERTZ: 1.25})
+    fixed = mc.calibrate(spectra, f_hz, far, None, track_choice='rigid')
+    assert fixed.applied
+    assert 1.25 * _factor(fixed, HERTZ) == pytest.approx(1.0, abs=0.02)
+    assert fixed.criterion.band_change_db((far, None), (fixed.vehicle, None)) > mc.MATERIAL_DB
