@@ -9,11 +9,9 @@ each processed with ``app.process.process_bag`` and the exact vehicle (and track
 ``--work/runs/RUN/files``, calibration off:
 
 - ``filter``: as the project processes today (the steady-state DKF);
-- ``smoother L``: the same, with the estimator's filter replaced by
-  :class:`~train_rough_ros.estimation.smoother.FixedLagSmoother` of lag L (s). The estimator
-  is a subclass (:class:`SmoothingEstimator`, below) that pairs each returned row with the time
-  stamp of the sample it belongs to (L samples earlier), flushes the smoother at a reset and
-  at the end: the wiring that ``filter: smoother`` needs in the estimator itself.
+- ``smoother L``: the same with ``filter: smoother`` and ``smoother_lag_s: L`` (the
+  estimator's own :class:`~train_rough_ros.estimation.smoother.FixedLagSmoother` wiring: each
+  row paired with the stamp of the sample it belongs to, flushed at a reset and at the end).
 
 Scores: ``summary.json: accuracy`` (the evaluation against the bag's ``truth/``):
 correlation outside the defect zones and the worst |1/3-octave level error| (defect zones
@@ -24,8 +22,6 @@ samples, in µs per sample. Model: the standard deviation of the input error in 
 """
 import argparse
 import contextlib
-import copy
-from dataclasses import replace
 import io
 from pathlib import Path
 import sys
@@ -44,7 +40,6 @@ from train_rough_ros.estimation.dkf import SteadyStateDKF
 from train_rough_ros.estimation.params import params_from_dict
 from train_rough_ros.model.track_file import load_track
 from train_rough_ros.model.vehicle import load_vehicle
-from train_rough_ros.pipeline import offline
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / 'docs' / 'smoother_results.md'
@@ -68,95 +63,6 @@ def say(text: str) -> None:
     print(f'bench_smoother: {text}', file=sys.stderr, flush=True)
 
 
-class SmoothingEstimator(est.RoughnessEstimator):
-    """The estimator with a :class:`~sm.FixedLagSmoother` (``LAG_S`` s) instead of the DKF.
-
-    What changes: each row the smoother returns belongs to the sample ``lag`` samples
-    earlier, so the time stamps go through a FIFO of ``lag`` stamps (NaN at the start: those
-    rows are the smoother's padding, dropped once queued); a reset and the end flush the
-    smoother's last ``lag`` rows through the same path. Model switches (live calibration)
-    are not wired here.
-    """
-
-    LAG_S = 0.4
-
-    def prepare_model(self, vehicle, track):
-        """Build the base's model, with a smoother (same recovery, readout) as its template."""
-        model = super().prepare_model(vehicle, track)
-        template = sm.FixedLagSmoother(
-            model.ss, self.covariances, recover=model.template.recover,
-            lag_samples=int(round(self.LAG_S * self.fs_hz)),
-            readout=getattr(model.template, 'readout', None))
-        return replace(model, template=template)
-
-    def _fifo(self) -> np.ndarray:
-        if getattr(self, '_lag_t', None) is None:
-            self._lag_t = np.full(self.filter.lag, np.nan)
-        return self._lag_t
-
-    def _run_filter(self, dkf, y, drift_zi):
-        """As the base's for the DKF; a flush hands in the rows it already has."""
-        flushed, self._flushed = getattr(self, '_flushed', None), None
-        raw = dkf.run(y, blank=False) if flushed is None else flushed
-        unknown = dkf.last_unknown.copy()
-        r, drift_zi = est.sosfilt(self._drift_sos, np.where(np.isfinite(raw), raw, 0.0),
-                                  drift_zi)
-        return r, unknown, drift_zi
-
-    def _filter_chunk(self, t_s, accel):
-        stamps = np.concatenate([self._fifo(), t_s])
-        self._lag_t = stamps[len(t_s):]
-        self._delayed_chunk(stamps[:len(t_s)], accel)
-
-    def _delayed_chunk(self, t_s, accel):
-        """Run the base's chunk with the rows' own stamps; drop the padding rows after."""
-        pad = int(np.isnan(t_s).sum())                 # only ever at the front
-        before = len(self._pending_t)
-        super()._filter_chunk(np.where(np.isnan(t_s), t_s[-1], t_s), accel)
-        if pad:
-            keep = np.r_[0:before, before + pad:len(self._pending_t)]
-            for name in ('_pending_t', '_pending_r', '_pending_flags'):
-                if hasattr(self, name):
-                    setattr(self, name, getattr(self, name)[keep])
-
-    def _flush_filter(self):
-        stamps = self._fifo()
-        rows = self.filter.flush(blank=False)
-        self._lag_t = None
-        if not len(rows):
-            return
-        bias = copy.deepcopy(self.bias)        # the placeholder samples must not move it
-        self._flushed = rows
-        self._delayed_chunk(stamps[len(stamps) - len(rows):],
-                            np.zeros((len(rows), len(self.vehicle.sensors))))
-        self.bias = bias
-
-    def _reset(self):
-        self._flush_filter()
-        return super()._reset()
-
-    def finish(self):
-        """Flush the smoother's last ``lag`` rows, then as the base."""
-        self._flush_filter()
-        return super().finish()
-
-
-def smoothing_estimator(lag_s: float):
-    """Return a :class:`SmoothingEstimator` class with lag ``lag_s``."""
-    return type(f'SmoothingEstimator{lag_s:g}', (SmoothingEstimator,), {'LAG_S': lag_s})
-
-
-@contextlib.contextmanager
-def estimator_class(cls):
-    """Process with ``cls`` as the offline pass's estimator (None: the project's)."""
-    saved = offline.RoughnessEstimator
-    offline.RoughnessEstimator = cls or saved
-    try:
-        yield
-    finally:
-        offline.RoughnessEstimator = saved
-
-
 def run_files(folder: Path):
     """Return the exact vehicle file and track (``rigid`` or the exact track file) of a run."""
     files = folder / 'files'
@@ -164,13 +70,19 @@ def run_files(folder: Path):
     return files / 'vehicle_exact.yaml', str(track) if track.is_file() else 'rigid'
 
 
-def processed(folder: Path, name: str, cls) -> Dict:
-    """Process the run's bag with ``cls``; returns per rail (correlation, worst band)."""
+def processed(folder: Path, name: str, lag_s: float = 0.0) -> Dict:
+    """Process the run's bag (the smoother of ``lag_s`` s, 0: the filter); per rail scores.
+
+    Returns per rail (correlation outside the defects, worst band dB, its band m).
+    """
     vehicle_path, track = run_files(folder)
-    params = params_from_dict({'track': track, 'calibration': 'off'})
+    settings = {'track': track, 'calibration': 'off'}
+    if lag_s:
+        settings.update(filter='smoother', smoother_lag_s=lag_s)
+    params = params_from_dict(settings)
     out = folder / 'smoother' / name
     log = io.StringIO()
-    with contextlib.redirect_stderr(log), estimator_class(cls):
+    with contextlib.redirect_stderr(log):
         summary = process_bag(folder / 'bag', load_vehicle(vehicle_path), out, params,
                               figure=False)
     rails = sorted({s.side for s in load_vehicle(vehicle_path).sensors})
@@ -236,11 +148,10 @@ def bench_run(work: Path, run: str, lags_s: List[float]) -> Dict:
     folder = work / 'runs' / run
     if not (folder / 'bag' / 'truth').is_dir():
         raise FileNotFoundError(f'{folder / "bag"}: no cached bag (run bench_calibration.py)')
-    record = {'filter': processed(folder, 'filter', None)}
+    record = {'filter': processed(folder, 'filter')}
     say(f'{run}: filter {record["filter"]}')
     for lag_s in lags_s:
-        record[f'{lag_s:g}'] = processed(folder, f'smoother_{lag_s:g}',
-                                         smoothing_estimator(lag_s))
+        record[f'{lag_s:g}'] = processed(folder, f'smoother_{lag_s:g}', lag_s)
         say(f'{run}: smoother {lag_s:g} s {record[f"{lag_s:g}"]}')
     record['model_sd_um'] = model_band_sd(folder, lags_s)
     return record
