@@ -2,7 +2,7 @@
 
 1. Each wheel's samples ``(x_jk, r_jk)`` (chainage, roughness) are interpolated linearly onto
    a uniform chainage grid (``bin_m``, default 1 cm) by Lanczos-3 interpolation in the sample
-   index (:func:`lanczos_weights`: linear interpolation read the band's top ~1 dB low); not
+   index (:func:`interpolate_samples`: linear interpolation read the band's top ~1 dB low); not
    across a gap longer than ``max_gap_m``.
 2. The wheels on one rail run over the same profile: the fused raw value of a bin is the
    weighted mean of the wheels that have it, weights ``1 / var_j`` (the filter's input
@@ -88,24 +88,6 @@ INTERP_HALF = 3
 REGULAR_SPACING = 0.25
 
 
-def lanczos_weights(t: np.ndarray) -> np.ndarray:
-    """Lanczos-3 weights (n, 6) of samples ``i-3 .. i+2`` for a point at ``x_{i-1} + t dx``.
-
-    ``L(d) = sinc(d) sinc(d / 3)`` for ``|d| < 3``, ``d`` the distance in samples, normalised
-    to sum 1 (a constant stays exact). The samples are uniform in time, so their fractional
-    index is the interval fraction ``t`` (chainage is locally linear in time). Linear
-    interpolation, which this replaces, attenuates a band by ``(2 + cos wD) / 3`` in power
-    averaged over the bins' phase (``D`` the sample spacing in chainage): -1.1 dB at 10 cm and
-    -1.8 dB at 7.9 cm at 20 m/s and 1 kHz, the band's top, and it showed as a -0.9..-1.4 dB
-    bias there with the exact model on every scenario. Lanczos-3 stays within 0.15 dB up to
-    ``wD = 0.6 pi`` (the band edge is at ``0.64 pi``: :data:`~train_rough_ros.model.
-    discretize.BAND_FRACTION_OF_FS`).
-    """
-    d = t[:, None] - np.arange(-INTERP_HALF + 1, INTERP_HALF + 1)[None, :]
-    w = np.sinc(d) * np.sinc(d / INTERP_HALF)
-    return w / np.sum(w, axis=1, keepdims=True)
-
-
 def interpolation_power(cycles_per_sample: np.ndarray) -> np.ndarray:
     """Power response of the Lanczos-3 interpolation, averaged over the bins' phase.
 
@@ -126,12 +108,22 @@ def interpolate_samples(grid: np.ndarray, x_m: np.ndarray, r_m: np.ndarray,
                         gaps: Optional[np.ndarray] = None, max_gap_m: float = np.inf):
     """Values (and flags) at ``grid`` (increasing) of samples ``(x_m, r_m)`` (increasing).
 
-    The samples are uniform in time. Lanczos-3 (:func:`lanczos_weights`) where a bin's six
-    samples exist and are evenly spaced (within ``REGULAR_SPACING`` of its own interval),
-    linear elsewhere (the ends, a bridged sample; everywhere without ``lanczos``); NaN
+    Lanczos-3 where a bin's six samples exist and are evenly spaced (within
+    ``REGULAR_SPACING`` of its own interval): a point at ``x_{i-1} + t dx`` takes samples
+    ``i-3 .. i+2`` with the weights ``L(d) = sinc(d) sinc(d / 3)``, ``d = t - k`` the distance
+    in samples, normalised to sum 1 (a constant stays exact). The samples are uniform in time,
+    so their fractional index is the interval fraction ``t`` (chainage is locally linear in
+    time). Linear elsewhere (the ends, a bridged sample; everywhere without ``lanczos``); NaN
     strictly inside a sample interval longer than ``max_gap_m``. A bin's flags: its two
     samples' ``flags`` and the second's ``gaps`` (:class:`WheelGrid`). ``grid`` within
     ``x_m``'s range. Returns (values, flags).
+
+    Linear interpolation, which this replaces, attenuates a band by ``(2 + cos wD) / 3`` in
+    power averaged over the bins' phase (``D`` the sample spacing in chainage): -1.1 dB at
+    10 cm and -1.8 dB at 7.9 cm at 20 m/s and 1 kHz, the band's top, and it showed as a
+    -0.9..-1.4 dB bias there with the exact model on every scenario. Lanczos-3 stays within
+    0.15 dB up to ``wD = 0.6 pi`` (the band edge is at ``0.64 pi``: :data:`~train_rough_ros.
+    model.discretize.BAND_FRACTION_OF_FS`); its response: :func:`interpolation_power`.
     """
     n = len(x_m)
     flags = np.zeros(n, np.uint8) if flags is None else flags
