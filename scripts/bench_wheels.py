@@ -33,6 +33,7 @@ from bench_common import (code_state, command_line, document_head, error_line,
 
 from train_rough_ros.app.process import process_bag
 from train_rough_ros.estimation.params import load_params
+from train_rough_ros.fleet.trends import band_wavelength_m
 from train_rough_ros.model.vehicle import load_vehicle
 from train_rough_ros.paths import config_path
 from train_rough_ros.sim.output import write_simulation
@@ -83,12 +84,6 @@ NOTES = [
 LONGEST_WHEEL_BAND_M = 1.0     # longer wheel bands: the drift's (not subtracted)
 
 
-def _band_m(label: str) -> float:
-    """Centre (m) of a ``wheels.csv`` band column: ``L_31.5cm_db`` -> 0.315."""
-    text = label[2:-3]
-    return float(text[:-2]) / 100 if text.endswith('cm') else float(text[:-1])
-
-
 def _bag(name: str, work: Path) -> Path:
     """Simulate ``name`` once into ``work/bags/name`` (again when its file changed)."""
     source = config_path('scenarios', f'{name}.yaml')
@@ -119,7 +114,7 @@ def _row(name: str, mode: str, summary: dict) -> list:
     c_err = max(abs(w['circumference_error_pct']) for w in per.values())
     w2 = per.get('w2_left', {})
     mid = [abs(e) for w in per.values() for b, e in w['band_error_db'].items()
-           if _band_m(b) < LONGEST_WHEEL_BAND_M]
+           if band_wavelength_m(b) < LONGEST_WHEEL_BAND_M]
     found = sum(w['flats_found'] for w in per.values())
     return cells + [f'{c_err:.3f}', 'yes' if w2.get('polygon_order') == 18 else 'no',
                     f'{max(mid):.2f}' if mid else '-',

@@ -470,11 +470,16 @@ class ChainageBinner:
         return out
 
     def _flush_grids(self) -> None:
-        """Hand the bins the grids still wait with to the trackers and fusers."""
+        """Hand the bins the grids still wait with to the trackers and fusers.
+
+        Each grid starts afresh (:meth:`WheelGrid.break_gap`): at the end of the data as at a
+        filter restart, nothing is interpolated across.
+        """
         if len(self._recent_x_m):
             self.emitted_x_m = float(self._recent_x_m[-1])
+        self._recent_x_m = np.zeros(0)
         for w, grid in self.grids.items():
-            first, values, bin_flags = grid.flush()
+            first, values, bin_flags = grid.break_gap()
             if w in self.trackers and len(values):
                 first, values, bin_flags = self.trackers[w].add(first, values, bin_flags)
             self.fusers[rail_of_wheel(w)].add(w, first, values, bin_flags)
@@ -500,11 +505,6 @@ class ChainageBinner:
         The bins the grids were waiting with are handed on first.
         """
         self._flush_grids()
-        for grid in self.grids.values():
-            grid.break_gap()
-        if len(self._recent_x_m):
-            self.emitted_x_m = float(self._recent_x_m[-1])
-        self._recent_x_m = np.zeros(0)
 
     def wheel_estimates(self) -> Dict[int, WheelEstimate]:
         """Each wheel's periodic part as learned so far (empty without separation)."""

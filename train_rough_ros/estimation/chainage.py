@@ -151,9 +151,11 @@ class ScaleStage:
         self.wheels, self.offsets_m = list(wheels), offsets_m
         self.bin_m, self.origin_m, self.taps, self.window_m = bin_m, origin_m, taps, window_m
         self.calibrator = ScaleCalibrator(offsets_m, rails, bin_m)
-        # Linear interpolation here: the lag's parabolic peak on the 1 cm grid was measured
-        # with it; the sharper Lanczos profiles pull that peak (on flexible_track the scale
-        # found went from 0.8e-5 to -1.9e-5, the truth 0, and the correlation 0.994 -> 0.987).
+        # Linear interpolation here, which needs no sample beyond a bin: a window is cut when
+        # the trailing wheel's sample reaches its end, and a grid that holds its last two
+        # samples' bins back leaves the window's last bins unwritten then (measured on
+        # flexible_track: the scale found went from 0.8e-5 to -2.0e-5, the truth 0, with the
+        # hold-back alone). Lanczos profiles for the scale were not measured apart from it.
         self.grids = {w: WheelGrid(bin_m, origin_m, max_gap_m, lanczos=False)
                       for w in self.wheels}
         self.store = {w: GrowingGrid() for w in self.wheels}

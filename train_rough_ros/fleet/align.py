@@ -39,7 +39,7 @@ MAX_SHIFT_M = 50.0            # two starts +-20 m apart, and the drift over 2 km
 GRID_M = 0.01                 # the bins' 1 cm
 MIN_PEAK = 0.3                # a window whose best normalized correlation is lower: not used
 FINE_LONGEST_M = 0.5          # the refinement correlates the wavelengths below this
-FINE_SHIFTEST_M = 0.03        # ... and above this (3 bins)
+FINE_SHORTEST_M = 0.03        # ... and above this (3 bins)
 FINE_SHIFT_M = 0.3            # its search about the first fit
 # A refinement window counts only with a clear peak: a run binned with a wrong odometry scale
 # (0.5 %, no calibration) fuses its wheels' copies of the rail centimetres apart, which smears
@@ -194,7 +194,7 @@ def _short(profile):
     """Return a :func:`profiles` result high-passed to the wavelengths the refinement uses."""
     from ..estimation.binning import apply_bandpass, bandpass_taps
     x0, rails = profile
-    taps = bandpass_taps(GRID_M, FINE_LONGEST_M, FINE_SHIFTEST_M)
+    taps = bandpass_taps(GRID_M, FINE_LONGEST_M, FINE_SHORTEST_M)
     return x0, {name: apply_bandpass(values, taps) for name, values in rails.items()}
 
 
